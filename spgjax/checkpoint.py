@@ -1,0 +1,63 @@
+"""Orbax checkpoints of the whole training state (agent, optimiser states, replay, envs, keys, counters)."""
+
+from __future__ import annotations
+
+import logging
+import os
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+
+def _orbax():
+    # orbax logs every save through absl at INFO level; keep the user's terminal for the progress line.
+    logging.getLogger("absl").setLevel(logging.WARNING)
+    import orbax.checkpoint as ocp
+
+    return ocp
+
+
+def _is_key(x: Any) -> bool:
+    return hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _keys_to_data(tree: Any) -> Any:
+    # Orbax stores plain arrays; typed PRNG keys are saved as their uint32 key data.
+    return jax.tree.map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
+
+
+def _data_to_keys(data: Any, like: Any) -> Any:
+    return jax.tree.map(lambda d, x: jax.random.wrap_key_data(d, impl=jax.random.key_impl(x)) if _is_key(x) else d,
+                        data, like)
+
+
+class Checkpointer:
+    """Saves and restores a state pytree under ``directory`` by step; keeps the newest ``max_to_keep``."""
+
+    def __init__(self, directory: str, max_to_keep: int = 2):
+        ocp = _orbax()
+        self._ocp = ocp
+        self._manager = ocp.CheckpointManager(
+            os.path.abspath(directory), options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True))
+
+    def save(self, step: int, state: Any) -> None:
+        # Synchronous: a checkpoint on disk is complete before training goes on (orbax writes to a temporary
+        # folder and renames it, so a kill mid-save leaves the previous checkpoint as the latest).
+        self._manager.save(int(step), args=self._ocp.args.StandardSave(_keys_to_data(state)))
+        self._manager.wait_until_finished()
+
+    def latest_step(self) -> int | None:
+        return self._manager.latest_step()
+
+    def restore(self, like: Any, step: int | None = None) -> Any:
+        """Restore into the structure, shapes and dtypes of ``like`` (a state or its ``jax.eval_shape``)."""
+        step = self.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError("no checkpoint found")
+        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), _keys_to_data(like))
+        data = self._manager.restore(step, args=self._ocp.args.StandardRestore(abstract))
+        return _data_to_keys(data, like)
+
+    def close(self) -> None:
+        self._manager.close()

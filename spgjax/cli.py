@@ -1,0 +1,80 @@
+"""Typed command-line flags built from the config dataclasses; each field's docstring is its help text.
+
+Errors are one line on stderr and exit status 2 (argparse's convention), never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import sys
+import textwrap
+import typing
+from typing import Any
+
+from spgjax.config import ALGO_DEFAULTS, HParams, TrainConfig
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring written under each field of a dataclass (``x: int = 1`` then ``\"\"\"doc\"\"\"``)."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body
+    docs = {}
+    for node, after in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(after, ast.Expr) \
+                and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str):
+            docs[node.target.id] = " ".join(after.value.value.split())
+    return docs
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, except that an error is one line (no usage block) with exit status 2."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, title: str) -> None:
+    group = parser.add_argument_group(title)
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    for field in dataclasses.fields(cls):
+        hint = hints[field.name]
+        origin = typing.get_origin(hint)
+        kwargs: dict[str, Any] = {}
+        if origin is tuple:
+            kwargs.update(nargs="+", type=int, metavar="N")
+        elif origin is typing.Literal:
+            kwargs.update(type=str, metavar="{" + ",".join(typing.get_args(hint)) + "}")
+        else:
+            kwargs.update(type=hint, metavar=hint.__name__.upper())
+        per_algo = [f"{a}: {d[field.name]}" for a, d in ALGO_DEFAULTS.items() if field.name in d]
+        default = f" (default: {field.default}" + (f"; per algorithm: {', '.join(per_algo)}" if per_algo else "") + ")"
+        group.add_argument("--" + field.name.replace("_", "-"), dest=field.name, default=None,
+                           help=docs.get(field.name, "") + default.replace("%", "%%"), **kwargs)
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(
+        prog="run.py",
+        description="Train an spgjax agent on a Brax environment: seeds vmapped into one compiled program, "
+                    "metrics.csv, summary.json and orbax checkpoints written into --out.",
+    )
+    run = parser.add_argument_group("run")
+    run.add_argument("--out", default=None, help="Output folder (default: a new folder under results/); "
+                     "must not hold an earlier run.")
+    run.add_argument("--resume", default=None, metavar="DIR",
+                     help="Continue the run in DIR from its latest checkpoint, with its saved config.json.")
+    run.add_argument("--quiet", action="store_true", help="No progress line.")
+    add_dataclass_flags(parser, TrainConfig, "training (static: changing one recompiles)")
+    add_dataclass_flags(parser, HParams, "hyperparameters (traced: vmappable)")
+    return parser
+
+
+def config_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The config fields the user set on the command line."""
+    names = [f.name for f in dataclasses.fields(TrainConfig)] + [f.name for f in dataclasses.fields(HParams)]
+    return {name: getattr(args, name) for name in names if getattr(args, name) is not None}

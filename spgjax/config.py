@@ -1,0 +1,216 @@
+"""Configuration: frozen dataclasses whose field docstrings are the CLI help text.
+
+Two kinds of settings are kept apart (the habit of Rejax and PureJaxRL):
+
+* ``TrainConfig`` holds *static* settings. They fix shapes or program structure (network sizes, batch
+  size, number of environments, chunk length), so changing one recompiles the program. They cannot be
+  vmapped.
+* ``HParams`` holds *traced* settings (learning rates, discount, noise scales, Polyak rate). They enter the
+  compiled program as arrays inside the training state, so a sweep over them is one ``jax.vmap``.
+
+This module imports nothing heavy, so the CLI can reject bad input before JAX starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Literal
+
+# Kept here (not derived from brax's registry) so that bad input is rejected without importing brax.
+BRAX_ENVS: tuple[str, ...] = (
+    "halfcheetah", "hopper", "walker2d", "ant", "humanoid", "reacher", "swimmer", "inverted_pendulum",
+    "inverted_double_pendulum", "pusher", "humanoidstandup",
+)
+BACKENDS: tuple[str, ...] = ("auto", "spring", "positional", "generalized", "mjx")
+ALGOS: tuple[str, ...] = ("ddpg", "td3")
+
+
+class ConfigError(ValueError):
+    """A setting that cannot be run. The message is one line naming the value and the valid ones."""
+
+
+@dataclasses.dataclass(frozen=True)
+class HParams:
+    """Traced hyperparameters (vmappable: one compiled program serves any values)."""
+
+    actor_lr: float = 1e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 1e-4
+    """Adam learning rate of the critic(s)."""
+    gamma: float = 0.99
+    """Discount factor of the TD target."""
+    tau: float = 0.005
+    """Polyak rate: target <- (1 - tau) target + tau online."""
+    expl_noise: float = 0.1
+    """Standard deviation of the Gaussian exploration noise added to mu(s) when collecting."""
+    target_noise: float = 0.2
+    """TD3 target policy smoothing: standard deviation of the noise on mu'(s') (ignored by DDPG)."""
+    target_noise_clip: float = 0.5
+    """TD3 target policy smoothing: the noise is clipped to [-clip, clip] (ignored by DDPG)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Static settings of one run (changing one recompiles)."""
+
+    algo: Literal["ddpg", "td3"] = "td3"
+    """Algorithm: ddpg (thesis Alg. 3) or td3 (thesis 3.1.5)."""
+    env: str = "inverted_pendulum"
+    """Brax environment name."""
+    backend: str = "auto"
+    """Brax physics backend: auto (spring, the fastest measured, or generalized where brax has only that: swimmer), spring, positional, generalized, mjx."""
+    steps: int = 30_000
+    """Environment steps per seed, warm-up included (all envs together)."""
+    seed: int = 0
+    """First seed; seeds seed, seed+1, ... run as one vmapped program."""
+    seeds: int = 1
+    """Number of seeds run together (vmapped)."""
+    num_envs: int = 1
+    """Environments stepped in parallel per seed; each iteration collects num_envs transitions."""
+    updates_per_step: float = 1.0
+    """Gradient updates per environment step (replay ratio); num_envs * this must be a whole number."""
+    batch_size: int = 256
+    """Minibatch size of each gradient update."""
+    buffer_size: int = 1_000_000
+    """Replay capacity per seed, in transitions (capped to --steps)."""
+    warmup_steps: int = 10_000
+    """Environment steps with uniform random actions and no updates at the start."""
+    actor_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of the actor."""
+    critic_hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of the critic (with --critic-action-layer 1 the action joins after layer 1)."""
+    critic_action_layer: int = 0
+    """Index of the critic layer at which the action is concatenated: 0 = with the input (TD3), 1 = after the first layer (DDPG paper and thesis)."""
+    policy_delay: int = 1
+    """Actor and target updates happen every policy_delay-th critic update (TD3: 2)."""
+    num_critics: int = 1
+    """Number of critics; 2 gives TD3's clipped double Q."""
+    episode_length: int = 1000
+    """Time limit of an episode; reaching it truncates (the critic bootstraps through it)."""
+    eval_every: int = 5_000
+    """Environment steps between evaluations (one chunk of compiled training)."""
+    eval_episodes: int = 1
+    """Test episodes (deterministic policy, vectorised) at each evaluation."""
+    final_eval_episodes: int = 10
+    """Test episodes of the final evaluation (thesis Tables 7.4, 7.7: 10 x 1000 steps; mean, max, std)."""
+    checkpoint_every: int = 0
+    """Environment steps between checkpoints (0: only at the end); a multiple of --eval-every."""
+
+    @property
+    def iters_per_chunk(self) -> int:
+        return self.eval_every // self.num_envs
+
+    @property
+    def updates_per_iter(self) -> int:
+        return int(round(self.num_envs * self.updates_per_step))
+
+    @property
+    def replay_capacity(self) -> int:
+        return min(self.buffer_size, self.steps)
+
+    @property
+    def num_chunks(self) -> int:
+        return self.steps // self.eval_every
+
+    def validate(self) -> "TrainConfig":
+        """Raise ConfigError (one line) for a setting that cannot be run; return self otherwise."""
+        if self.algo not in ALGOS:
+            raise ConfigError(f"unknown --algo {self.algo!r}; valid: {', '.join(ALGOS)}")
+        if self.env not in BRAX_ENVS:
+            raise ConfigError(f"unknown --env {self.env!r}; valid: {', '.join(BRAX_ENVS)}")
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"unknown --backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
+        for name in ("steps", "seeds", "num_envs", "batch_size", "buffer_size", "eval_every",
+                     "eval_episodes", "final_eval_episodes", "episode_length", "policy_delay", "num_critics"):
+            value = getattr(self, name)
+            if value <= 0:
+                raise ConfigError(f"--{_flag(name)} must be a positive integer, got {value}")
+        for name in ("warmup_steps", "checkpoint_every", "seed", "critic_action_layer"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(self, name)}")
+        for name in ("actor_hidden", "critic_hidden"):
+            sizes = getattr(self, name)
+            if not sizes or any(h <= 0 for h in sizes):
+                raise ConfigError(f"--{_flag(name)} must be positive layer sizes, got {list(sizes)}")
+        if self.critic_action_layer > len(self.critic_hidden):
+            raise ConfigError(f"--critic-action-layer {self.critic_action_layer} is past the critic's "
+                              f"{len(self.critic_hidden)} hidden layers; valid: 0..{len(self.critic_hidden)}")
+        if not (self.updates_per_step > 0 and math.isfinite(self.updates_per_step)):
+            raise ConfigError(f"--updates-per-step must be positive, got {self.updates_per_step}")
+        if abs(self.num_envs * self.updates_per_step - self.updates_per_iter) > 1e-9 or self.updates_per_iter < 1:
+            raise ConfigError(f"--num-envs {self.num_envs} x --updates-per-step {self.updates_per_step} must be a "
+                              "whole number of updates per iteration (>= 1)")
+        if self.eval_every % self.num_envs:
+            raise ConfigError(f"--eval-every {self.eval_every} must be a multiple of --num-envs {self.num_envs}")
+        if self.steps % self.eval_every:
+            raise ConfigError(f"--steps {self.steps} must be a multiple of --eval-every {self.eval_every}")
+        if self.checkpoint_every % self.eval_every:
+            raise ConfigError(f"--checkpoint-every {self.checkpoint_every} must be a multiple of "
+                              f"--eval-every {self.eval_every} (checkpoints are taken between chunks)")
+        if self.batch_size > self.replay_capacity:
+            raise ConfigError(f"--batch-size {self.batch_size} is larger than the replay buffer "
+                              f"({self.replay_capacity} transitions); valid: at most {self.replay_capacity}")
+        if self.num_envs > self.replay_capacity:
+            raise ConfigError(f"--num-envs {self.num_envs} is larger than the replay buffer ({self.replay_capacity})")
+        if self.warmup_steps < self.batch_size:
+            raise ConfigError(f"--warmup-steps {self.warmup_steps} must be at least --batch-size "
+                              f"{self.batch_size}, so that no update samples a nearly empty buffer")
+        return self
+
+
+def validate_hparams(hp: HParams) -> HParams:
+    for name in ("actor_lr", "critic_lr", "tau"):
+        if not getattr(hp, name) > 0:
+            raise ConfigError(f"--{_flag(name)} must be positive, got {getattr(hp, name)}")
+    if not 0 <= hp.gamma <= 1:
+        raise ConfigError(f"--gamma must be in [0, 1], got {hp.gamma}")
+    if hp.tau > 1:
+        raise ConfigError(f"--tau must be in (0, 1], got {hp.tau}")
+    for name in ("expl_noise", "target_noise", "target_noise_clip"):
+        if getattr(hp, name) < 0:
+            raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(hp, name)}")
+    return hp
+
+
+def _flag(name: str) -> str:
+    return name.replace("_", "-")
+
+
+# Per-algorithm defaults, applied under anything the user sets explicitly. Sources: thesis Table 7.2 and
+# Alg. 3 for DDPG (400-300 networks, action joining the critic after its first layer, Adam 1e-4, batch 64);
+# thesis 3.1.5 / Fujimoto et al. 2018 for TD3 (256-256, twin critics, delay 2, smoothing 0.2 / 0.5, 3e-4).
+ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
+    "ddpg": dict(actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1,
+                 policy_delay=1, batch_size=64, actor_lr=1e-4, critic_lr=1e-4),
+    "td3": dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2,
+                policy_delay=2, batch_size=256, actor_lr=3e-4, critic_lr=3e-4),
+}
+
+TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig))
+HPARAM_FIELDS = tuple(f.name for f in dataclasses.fields(HParams))
+
+
+def resolve(overrides: dict[str, Any]) -> tuple[TrainConfig, HParams]:
+    """Build the configs: dataclass defaults, then the algorithm's defaults, then ``overrides``."""
+    algo = overrides.get("algo", TrainConfig.algo)
+    if algo not in ALGOS:
+        raise ConfigError(f"unknown --algo {algo!r}; valid: {', '.join(ALGOS)}")
+    merged = {**ALGO_DEFAULTS[algo], **{k: v for k, v in overrides.items() if v is not None}}
+    unknown = set(merged) - set(TRAIN_FIELDS) - set(HPARAM_FIELDS)
+    if unknown:
+        raise ConfigError(f"unknown settings {sorted(unknown)}")
+    for key in ("actor_hidden", "critic_hidden"):
+        if key in merged:
+            merged[key] = tuple(int(h) for h in merged[key])
+    train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS})
+    hparams = HParams(**{k: float(v) for k, v in merged.items() if k in HPARAM_FIELDS})
+    return train.validate(), validate_hparams(hparams)
+
+
+def to_dict(train: TrainConfig, hparams: HParams) -> dict[str, Any]:
+    return {"train": dataclasses.asdict(train), "hparams": dataclasses.asdict(hparams)}
+
+
+def from_dict(data: dict[str, Any]) -> tuple[TrainConfig, HParams]:
+    return resolve({**data["train"], **data["hparams"]})

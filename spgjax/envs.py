@@ -1,0 +1,148 @@
+"""Brax environments, vectorised over ``num_envs``, with an auto-reset that keeps what training needs.
+
+Brax's training wrappers lose two things an off-policy learner needs (SPEC section 4): the
+``AutoResetWrapper`` overwrites the final observation of an episode with the first observation of the next
+one, and it resets to one cached initial state. Here the step returns the true next observation, keeps
+termination (the task ended: bootstrap with 0) apart from truncation (the time limit: bootstrap through
+it), and each reset draws a fresh random initial state.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from spgjax.config import BACKENDS, BRAX_ENVS, ConfigError
+
+
+def _quiet_import_brax():
+    # brax prints "Failed to import warp" through logging at import time; that is noise for users.
+    logging.getLogger().setLevel(max(logging.getLogger().level, logging.ERROR))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import brax.envs  # noqa: F401
+    return brax
+
+
+class _ClipCompat:
+    """``jax.numpy`` with the ``a_min`` / ``a_max`` keywords of ``clip`` that current JAX removed.
+
+    brax 0.14.2 ``brax/fluid.py`` calls ``jp.clip(x, a_min=1e-12)``, which makes swimmer (the only env
+    with fluid drag) fail on current JAX (SPEC section 4). Only that module's ``jp`` is replaced.
+    """
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(jnp, name)
+
+    @staticmethod
+    def clip(x, a_min=None, a_max=None, *, min=None, max=None):  # noqa: A002 - mirrors jnp.clip
+        return jnp.clip(x, min if min is not None else a_min, max if max is not None else a_max)
+
+
+def _patch_brax_fluid() -> None:
+    import brax.fluid
+
+    if not isinstance(brax.fluid.jp, _ClipCompat):
+        brax.fluid.jp = _ClipCompat()
+
+
+@struct.dataclass
+class VecEnvState:
+    """State of ``num_envs`` environments (every leaf has a leading ``num_envs`` axis)."""
+
+    core: Any  # the brax State of each env (obs after any reset)
+    episode_step: jax.Array  # int32 [n]: steps taken in the current episode
+    episode_return: jax.Array  # float32 [n]: return accumulated in the current episode
+
+
+class StepResult(NamedTuple):
+    """What one vectorised step produced, per env ([n] or [n, obs_dim])."""
+
+    reward: jax.Array
+    next_obs: jax.Array  # the true observation after the action, before any reset
+    terminated: jax.Array  # float32: the task ended (bootstrap with 0)
+    truncated: jax.Array  # float32: the time limit ended the episode (bootstrap through it)
+    episode_return: jax.Array  # return of the episode that just ended (valid where ended)
+
+    @property
+    def ended(self) -> jax.Array:
+        return jnp.maximum(self.terminated, self.truncated)
+
+
+class VecEnv:
+    """Pure functions over a batch of independent environments of one brax env."""
+
+    def __init__(self, env, episode_length: int):
+        self.env = env
+        self.episode_length = int(episode_length)
+        self.obs_size = int(env.observation_size)
+        self.action_size = int(env.action_size)
+
+    def reset(self, key: jax.Array, num_envs: int) -> VecEnvState:
+        core = jax.vmap(self.env.reset)(jax.random.split(key, num_envs))
+        zeros = jnp.zeros((num_envs,), jnp.float32)
+        return VecEnvState(core=core, episode_step=jnp.zeros((num_envs,), jnp.int32), episode_return=zeros)
+
+    def step(self, state: VecEnvState, action: jax.Array, key: jax.Array) -> tuple[VecEnvState, StepResult]:
+        """Step every env with ``action`` [n, A]; envs whose episode ended restart from a fresh random state."""
+        num_envs = action.shape[0]
+        stepped = jax.vmap(self.env.step)(state.core, action)
+        episode_step = state.episode_step + 1
+        episode_return = state.episode_return + stepped.reward
+        terminated = stepped.done.astype(jnp.float32)
+        truncated = jnp.where(episode_step >= self.episode_length, 1.0 - terminated, 0.0)
+        ended = jnp.maximum(terminated, truncated) > 0
+
+        def reset_ended(stepped):
+            fresh = jax.vmap(self.env.reset)(jax.random.split(key, num_envs))
+            # Brax's step may add bookkeeping to info/metrics; keep the tree of `fresh` equal to `stepped`'s.
+            fresh = fresh.replace(info={**stepped.info, **fresh.info},
+                                  metrics={**stepped.metrics, **fresh.metrics})
+
+            def select(new, old):
+                mask = ended.reshape(ended.shape + (1,) * (old.ndim - 1))
+                return jnp.where(mask, new, old)
+
+            return jax.tree.map(select, fresh, stepped)
+
+        # A reset costs about two steps; most steps end no episode, so skip it then. (Under a vmap over
+        # seeds the predicate is batched and lax.cond becomes a select: correct, just not skipped.)
+        core = jax.lax.cond(jnp.any(ended), reset_ended, lambda s: s, stepped)
+        result = StepResult(reward=stepped.reward, next_obs=stepped.obs, terminated=terminated,
+                            truncated=truncated, episode_return=episode_return)
+        new_state = VecEnvState(core=core, episode_step=jnp.where(ended, 0, episode_step),
+                                episode_return=jnp.where(ended, 0.0, episode_return))
+        return new_state, result
+
+
+# brax implements swimmer (fluid drag) on the generalized pipeline only.
+_ONLY_GENERALIZED = ("swimmer",)
+
+
+def resolve_backend(name: str, backend: str) -> str:
+    """``auto`` is spring, the fastest backend measured on CPU (benchmarks/RESULTS.md), where brax has it."""
+    if backend == "auto":
+        return "generalized" if name in _ONLY_GENERALIZED else "spring"
+    if name in _ONLY_GENERALIZED and backend != "generalized":
+        raise ConfigError(f"brax's {name} runs on the generalized backend only, not {backend!r}; valid: auto, generalized")
+    return backend
+
+
+def make_env(name: str, backend: str = "auto", episode_length: int = 1000, **kwargs) -> VecEnv:
+    """The brax env ``name`` on ``backend``, wrapped for vectorised stepping with a time limit."""
+    if name not in BRAX_ENVS:
+        raise ConfigError(f"unknown env {name!r}; valid: {', '.join(BRAX_ENVS)}")
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    backend = resolve_backend(name, backend)
+    brax = _quiet_import_brax()
+    _patch_brax_fluid()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = brax.envs.get_environment(name, backend=backend, **kwargs)
+    return VecEnv(env, episode_length)

@@ -1,0 +1,78 @@
+"""Actor and critic networks (flax.linen) and a factory with the thesis' sizes as defaults."""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+
+class Actor(nn.Module):
+    """Deterministic policy mu(s) in [-1, 1]^A: hidden ReLU layers, tanh output."""
+
+    hidden: Sequence[int]
+    action_size: int
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        x = obs
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        return jnp.tanh(nn.Dense(self.action_size)(x))
+
+
+class Critic(nn.Module):
+    """Q(s, a): hidden ReLU layers, the action concatenated before layer ``action_layer``.
+
+    ``action_layer = 0`` joins state and action at the input (TD3); ``action_layer = 1`` joins the action
+    after the first layer, as in the DDPG paper and the thesis' DDPG/SPG critic (s -> 400, [., a] -> 300 -> 1).
+    """
+
+    hidden: Sequence[int]
+    action_layer: int = 0
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        x = obs
+        for i, width in enumerate(self.hidden):
+            if i == self.action_layer:
+                x = jnp.concatenate([x, action], axis=-1)
+            x = nn.relu(nn.Dense(width)(x))
+        if self.action_layer == len(self.hidden):
+            x = jnp.concatenate([x, action], axis=-1)
+        return nn.Dense(1)(x)[..., 0]
+
+
+class Networks(NamedTuple):
+    """Pure functions over parameters. Critic parameters carry a leading ensemble axis of ``num_critics``."""
+
+    actor_init: callable
+    actor_apply: callable  # (params, obs) -> action
+    critic_init: callable  # key -> params with leading axis num_critics
+    critic_apply: callable  # (params, obs, action) -> q [num_critics, ...]
+    num_critics: int
+
+
+def make_networks(obs_size: int, action_size: int, actor_hidden: Sequence[int] = (400, 300),
+                  critic_hidden: Sequence[int] = (400, 300), critic_action_layer: int = 1,
+                  num_critics: int = 1) -> Networks:
+    """Defaults are the thesis' DDPG/SPG networks (Alg. 3 and Table 7.2)."""
+    actor = Actor(hidden=tuple(actor_hidden), action_size=action_size)
+    critic = Critic(hidden=tuple(critic_hidden), action_layer=critic_action_layer)
+    dummy_obs = jnp.zeros((1, obs_size))
+    dummy_action = jnp.zeros((1, action_size))
+
+    def actor_init(key):
+        return actor.init(key, dummy_obs)
+
+    def critic_init(key):
+        # Independent initialisations, stacked: one vmapped apply evaluates every critic.
+        return jax.vmap(lambda k: critic.init(k, dummy_obs, dummy_action))(jax.random.split(key, num_critics))
+
+    def critic_apply(params, obs, action):
+        return jax.vmap(critic.apply, in_axes=(0, None, None))(params, obs, action)
+
+    return Networks(actor_init=actor_init, actor_apply=actor.apply, critic_init=critic_init,
+                    critic_apply=critic_apply, num_critics=num_critics)

@@ -1,0 +1,87 @@
+"""Device-resident replay as pure functions.
+
+A buffer is a ``ReplayBuffer`` of four pure functions over a ``ReplayState`` pytree, so it lives inside the
+jitted training chunk, is vmapped over seeds with everything else, and is checkpointed as part of the state:
+
+* ``init(example)``: preallocate ``capacity`` slots shaped like one ``Transition``;
+* ``add(state, batch)``: write a batch of transitions (leading axis n) at the ring position;
+* ``sample(state, key)``: draw ``batch_size`` transitions; returns them with a ``SampleInfo`` holding the
+  slot indices and the importance weights that multiply the per-sample critic loss;
+* ``update(state, indices, td_errors)``: feed the TD errors back (a no-op for uniform replay).
+
+The uniform buffer ignores ``update`` and returns unit weights; a prioritised buffer implements the same four
+functions with priorities in its state, and the training loop does not change.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class Transition:
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    next_obs: jax.Array  # the true next observation, also at the end of an episode
+    terminated: jax.Array  # 1.0 where the task ended (no bootstrap); truncation is not stored as an end
+
+
+@struct.dataclass
+class ReplayState:
+    data: Transition  # every leaf has a leading `capacity` axis
+    insert_pos: jax.Array  # int32: the slot the next transition goes to
+    size: jax.Array  # int32: number of filled slots (<= capacity)
+
+
+class SampleInfo(NamedTuple):
+    indices: jax.Array  # int32 [batch]: the slots drawn
+    weights: jax.Array  # float32 [batch]: importance weights (ones for uniform replay)
+
+
+class ReplayBuffer(NamedTuple):
+    init: Callable[[Transition], ReplayState]
+    add: Callable[[ReplayState, Transition], ReplayState]
+    sample: Callable[[ReplayState, jax.Array], tuple[Transition, SampleInfo]]
+    update: Callable[[ReplayState, jax.Array, jax.Array], ReplayState]
+    capacity: int
+    batch_size: int
+
+
+def ring_add(state: ReplayState, batch: Transition, capacity: int) -> ReplayState:
+    """Write ``batch`` (leading axis n <= capacity) at the ring position, wrapping around."""
+    n = jax.tree.leaves(batch)[0].shape[0]
+    if n > capacity:
+        raise ValueError(f"cannot add {n} transitions to a buffer of {capacity}")
+    slots = (state.insert_pos + jnp.arange(n, dtype=jnp.int32)) % capacity
+    data = jax.tree.map(lambda store, new: store.at[slots].set(new), state.data, batch)
+    return state.replace(data=data, insert_pos=(state.insert_pos + n) % capacity,
+                         size=jnp.minimum(state.size + n, capacity))
+
+
+def uniform_replay(capacity: int, batch_size: int) -> ReplayBuffer:
+    """A ring buffer with uniform sampling over the filled slots, O(batch) per sample."""
+
+    def init(example: Transition) -> ReplayState:
+        data = jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example)
+        return ReplayState(data=data, insert_pos=jnp.int32(0), size=jnp.int32(0))
+
+    def add(state: ReplayState, batch: Transition) -> ReplayState:
+        return ring_add(state, batch, capacity)
+
+    def sample(state: ReplayState, key: jax.Array) -> tuple[Transition, SampleInfo]:
+        # Slots [0, size) are exactly the filled ones: writes start at slot 0 and go in order.
+        indices = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1), dtype=jnp.int32)
+        batch = jax.tree.map(lambda store: store[indices], state.data)
+        return batch, SampleInfo(indices=indices, weights=jnp.ones((batch_size,), jnp.float32))
+
+    def update(state: ReplayState, indices: jax.Array, td_errors: jax.Array) -> ReplayState:
+        del indices, td_errors  # uniform replay keeps no priorities
+        return state
+
+    return ReplayBuffer(init=init, add=add, sample=sample, update=update, capacity=capacity,
+                        batch_size=batch_size)

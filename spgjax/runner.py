@@ -1,0 +1,194 @@
+"""The thin host loop behind experiments/run.py: compile once, run chunks, log, evaluate, checkpoint.
+
+Everything between two evaluations is one compiled call; Python only writes metrics, prints progress and
+saves checkpoints between calls. Output folder:
+
+    config.json    the resolved configuration (what --resume reads back)
+    metrics.csv    one row per evaluation per seed
+    summary.json   final evaluation per seed and across seeds (deterministic: no timings)
+    timing.json    compile time, wall time and steps/s (these differ from run to run)
+    checkpoints/   orbax checkpoints of the whole vmapped training state
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+import time
+from typing import Any, Sequence
+
+from spgjax.cli import build_parser, config_overrides
+from spgjax.config import ConfigError, HParams, TrainConfig, from_dict, resolve, to_dict
+
+METRIC_COLUMNS = ("step", "seed", "test_return", "train_return", "episodes", "critic_loss", "actor_loss", "q_mean",
+                  "fps")
+# Columns that measure wall-clock time: they differ between two runs of the same command.
+TIMING_COLUMNS = ("fps",)
+
+
+def _fail(message: str) -> "typing.NoReturn":  # noqa: F821
+    sys.stderr.write(f"run.py: error: {message}\n")
+    raise SystemExit(2)
+
+
+def replay_bytes(config: TrainConfig, obs_size: int, action_size: int) -> int:
+    per_transition = 4 * (2 * obs_size + action_size + 2)
+    return config.seeds * config.replay_capacity * per_transition
+
+
+def _fmt(value: float) -> str:
+    return "nan" if isinstance(value, float) and math.isnan(value) else repr(float(value))
+
+
+def _read_rows(path: str) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _write_rows(path: str, rows: list[dict[str, Any]]) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+def _prepare(argv: Sequence[str] | None) -> tuple[TrainConfig, HParams, str, bool, bool]:
+    """Parse and check everything before anything is written. Returns (config, hparams, out, resume, quiet)."""
+    args = build_parser().parse_args(argv)
+    overrides = config_overrides(args)
+    if args.resume is not None:
+        if overrides or args.out is not None:
+            names = ", ".join("--" + k.replace("_", "-") for k in overrides) or "--out"
+            raise ConfigError(f"--resume continues the saved config; drop {names}")
+        out = args.resume
+        config_path = os.path.join(out, "config.json")
+        try:
+            with open(config_path) as f:
+                saved = json.load(f)
+            config, hparams = from_dict(saved)
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ConfigError(f"--resume {out!r} is not a readable spgjax run folder ({type(err).__name__}: "
+                              f"{str(err).splitlines()[0] if str(err) else 'no config.json'})")
+        if not os.path.isdir(os.path.join(out, "checkpoints")):
+            raise ConfigError(f"--resume {out!r} holds no checkpoints/ folder")
+        return config, hparams, out, True, args.quiet
+    config, hparams = resolve(overrides)
+    out = args.out or os.path.join("results", f"{config.algo}-{config.env}-{time.strftime('%Y%m%d-%H%M%S')}")
+    if os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
+        raise ConfigError(f"--out {out!r} already exists and is not empty; choose a new folder, or --resume it")
+    return config, hparams, out, False, args.quiet
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        config, hparams, out, resuming, quiet = _prepare(argv)
+    except ConfigError as err:
+        _fail(str(err))
+    return train_and_log(config, hparams, out, resuming=resuming, quiet=quiet)
+
+
+def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: bool = False, quiet: bool = False) -> int:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from spgjax.checkpoint import Checkpointer
+    from spgjax.train import make_train
+
+    def log(msg: str) -> None:
+        if not quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    trainer = make_train(config)
+    log(f"spgjax: {config.algo} on {config.env} ({trainer.env.obs_size} obs, {trainer.env.action_size} actions), "
+        f"{config.seeds} seed(s) x {config.num_envs} env(s), {config.steps} steps, jax {jax.__version__} on "
+        f"{jax.devices()[0].device_kind}")
+    log(f"spgjax: replay will allocate {replay_bytes(config, trainer.env.obs_size, trainer.env.action_size) / 2**20:.1f}"
+        f" MiB on {jax.devices()[0].platform} ({config.seeds} x {config.replay_capacity} transitions)")
+
+    seeds = [config.seed + i for i in range(config.seeds)]
+    keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, dtype=jnp.uint32))
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
+    chunk = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
+    final_eval = jax.jit(jax.vmap(trainer.final_eval))
+
+    metrics_path = os.path.join(out, "metrics.csv")
+    os.makedirs(out, exist_ok=True)
+    checkpointer = Checkpointer(os.path.join(out, "checkpoints"))
+    t_compile = time.perf_counter()
+    state = init(keys, hparams)
+    rows: list[dict[str, Any]] = []
+    if resuming:
+        step = checkpointer.latest_step()
+        if step is None:
+            _fail(f"--resume {out!r}: no complete checkpoint in checkpoints/")
+        state = checkpointer.restore(state, step)
+        # Rows logged after the checkpoint came from chunks the restored state has not run: drop them, the
+        # resumed run writes them again (identically).
+        if os.path.exists(metrics_path):
+            rows = [r for r in _read_rows(metrics_path) if int(r["step"]) <= step]
+        log(f"spgjax: resumed from step {step}")
+    else:
+        with open(os.path.join(out, "config.json"), "w") as f:
+            json.dump(to_dict(config, hparams), f, indent=2)
+    _write_rows(metrics_path, rows)
+    compiled_chunk = chunk.lower(state).compile()
+    compile_s = time.perf_counter() - t_compile
+    log(f"spgjax: compiled in {compile_s:.1f}s")
+
+    start_chunk = int(jax.device_get(state.env_steps)[0]) // config.eval_every
+    t_start = time.perf_counter()
+    last_test = float("nan")
+    for index in range(start_chunk, config.num_chunks):
+        t0 = time.perf_counter()
+        state, metrics = compiled_chunk(state)
+        metrics = jax.device_get(metrics)
+        dt = time.perf_counter() - t0
+        step = int(metrics.env_steps[0])
+        fps = config.eval_every / dt
+        for i, seed in enumerate(seeds):
+            rows.append({"step": step, "seed": seed, "test_return": _fmt(metrics.test_return[i]),
+                         "train_return": _fmt(metrics.train_return[i]), "episodes": int(metrics.episodes[i]),
+                         "critic_loss": _fmt(metrics.critic_loss[i]), "actor_loss": _fmt(metrics.actor_loss[i]),
+                         "q_mean": _fmt(metrics.q_mean[i]), "fps": f"{fps:.1f}"})
+        _write_rows(metrics_path, rows)
+        done = index + 1
+        if config.checkpoint_every and step % config.checkpoint_every == 0 and done < config.num_chunks:
+            checkpointer.save(step, state)
+        last_test = float(np.mean(metrics.test_return))
+        elapsed = time.perf_counter() - t_start
+        remaining = (config.num_chunks - done) * elapsed / max(done - start_chunk, 1)
+        log(f"step {step:>9}/{config.steps}  {fps * config.seeds:>8.0f} steps/s  ETA {remaining:6.0f}s  "
+            f"test return {last_test:9.2f}")
+
+    final_step = config.steps
+    if checkpointer.latest_step() != final_step:
+        checkpointer.save(final_step, state)
+    checkpointer.close()
+    result = jax.device_get(final_eval(state))
+    per_seed = [{"seed": seed, "mean": float(result.mean[i]), "max": float(result.max[i]),
+                 "std": float(result.std[i]), "returns": [float(r) for r in result.returns[i]]}
+                for i, seed in enumerate(seeds)]
+    means = np.asarray([p["mean"] for p in per_seed])
+    summary = {
+        "algo": config.algo, "env": config.env, "steps": config.steps,
+        "final_eval": {"episodes": config.final_eval_episodes, "episode_length": config.episode_length,
+                       "per_seed": per_seed,
+                       "across_seeds": {"mean": float(means.mean()), "std": float(means.std()),
+                                        "max": float(max(p["max"] for p in per_seed)),
+                                        "min_seed_mean": float(means.min())}},
+        "last_test_return": {str(r["seed"]): float(r["test_return"]) for r in rows if int(r["step"]) == final_step},
+    }
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    with open(os.path.join(out, "timing.json"), "w") as f:
+        json.dump({"compile_s": compile_s, "train_s": time.perf_counter() - t_start,
+                   "device": jax.devices()[0].device_kind, "jax": jax.__version__}, f, indent=2)
+    log(f"spgjax: final evaluation ({config.final_eval_episodes} x {config.episode_length} steps): mean "
+        f"{summary['final_eval']['across_seeds']['mean']:.2f} across {config.seeds} seed(s); written to {out}")
+    return 0

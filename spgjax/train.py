@@ -1,0 +1,184 @@
+"""The training loop of the off-policy family, as a factory of pure functions (PureJaxRL's shape).
+
+``make_train(config, hparams)`` returns a ``Trainer`` whose functions are pure and un-jitted, so callers
+choose how to transform them: ``jax.jit(jax.vmap(trainer.chunk))`` runs seeds (and traced hyperparameters)
+as one program. One chunk is ``config.eval_every`` environment steps of
+
+    [collect num_envs steps -> add to replay -> updates_per_iter gradient updates]   (lax.scan)
+
+followed by an in-jit evaluation of the deterministic policy. Python only runs between chunks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from spgjax.agents import AgentState, UpdateMetrics, init_agent, make_spec, make_update
+from spgjax.config import HParams, TrainConfig
+from spgjax.envs import VecEnv, VecEnvState, make_env
+from spgjax.networks import Networks, make_networks
+from spgjax.replay import ReplayBuffer, ReplayState, Transition, uniform_replay
+
+
+@struct.dataclass
+class TrainState:
+    """The whole state of one seed's run: checkpointing it and resuming continues the run exactly."""
+
+    agent: AgentState
+    replay: ReplayState
+    env: VecEnvState
+    hparams: HParams  # float32 leaves (traced)
+    key: jax.Array
+    env_steps: jax.Array  # int32: environment steps taken (all envs together)
+
+
+class ChunkMetrics(NamedTuple):
+    env_steps: jax.Array
+    test_return: jax.Array  # mean over config.eval_episodes test episodes
+    train_return: jax.Array  # mean return of the training episodes that ended in this chunk (nan if none)
+    episodes: jax.Array  # training episodes ended in this chunk
+    critic_loss: jax.Array
+    actor_loss: jax.Array  # mean over the updates where the actor was updated
+    q_mean: jax.Array
+
+
+class EvalResult(NamedTuple):
+    returns: jax.Array  # [episodes]
+    mean: jax.Array
+    max: jax.Array
+    std: jax.Array
+
+
+class Trainer(NamedTuple):
+    init: Callable[[jax.Array, Any], TrainState]  # (key, hparams) -> state
+    chunk: Callable[[TrainState], tuple[TrainState, ChunkMetrics]]
+    evaluate: Callable[[Any, jax.Array, int], EvalResult]  # (actor_params, key, episodes)
+    final_eval: Callable[[TrainState], EvalResult]
+    env: VecEnv
+    networks: Networks
+    replay: ReplayBuffer
+
+
+# HParams is a plain frozen dataclass (config.py imports no JAX); registered here as a pytree so that it
+# is carried, traced and vmapped inside TrainState.
+jax.tree_util.register_dataclass(HParams, data_fields=[f.name for f in dataclasses.fields(HParams)], meta_fields=[])
+
+
+def hparams_to_arrays(hparams: HParams) -> HParams:
+    """HParams with float32 scalar leaves (the traced form carried in TrainState)."""
+    return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), hparams)
+
+
+def make_train(config: TrainConfig, env: VecEnv | None = None) -> Trainer:
+    """Pure functions for one seed's run of ``config`` (any env with brax's interface can be passed)."""
+    env = env if env is not None else make_env(config.env, config.backend, config.episode_length)
+    networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
+                             config.critic_action_layer, config.num_critics)
+    spec = make_spec(config.algo, networks, config.policy_delay)
+    update = make_update(spec, networks)
+    replay = uniform_replay(config.replay_capacity, config.batch_size)
+    n_envs, action_size = config.num_envs, env.action_size
+
+    def init(key: jax.Array, hparams: HParams) -> TrainState:
+        agent_key, env_key, run_key = jax.random.split(key, 3)
+        hp = hparams_to_arrays(hparams)
+        agent = init_agent(agent_key, networks, hp.actor_lr, hp.critic_lr)
+        example = Transition(obs=jnp.zeros(env.obs_size), action=jnp.zeros(action_size), reward=jnp.float32(0),
+                             next_obs=jnp.zeros(env.obs_size), terminated=jnp.float32(0))
+        return TrainState(agent=agent, replay=replay.init(example), env=env.reset(env_key, n_envs), hparams=hp,
+                          key=run_key, env_steps=jnp.int32(0))
+
+    def collect_action(state: TrainState, key: jax.Array) -> jax.Array:
+        random_key, noise_key = jax.random.split(key)
+        obs = state.env.core.obs
+        uniform = jax.random.uniform(random_key, (n_envs, action_size), minval=-1.0, maxval=1.0)
+        policy = networks.actor_apply(state.agent.actor_params, obs)
+        noisy = jnp.clip(policy + state.hparams.expl_noise * jax.random.normal(noise_key, policy.shape), -1, 1)
+        # Warm-up: uniform random actions for the first warmup_steps environment steps.
+        return jnp.where(state.env_steps < config.warmup_steps, uniform, noisy)
+
+    def gradient_updates(agent: AgentState, replay_state: ReplayState, hparams, key: jax.Array):
+        def one_update(carry, update_key):
+            agent, replay_state = carry
+            sample_key, step_key = jax.random.split(update_key)
+            batch, info = replay.sample(replay_state, sample_key)
+            agent, metrics, priorities = update(agent, batch, info.weights, hparams, step_key)
+            replay_state = replay.update(replay_state, info.indices, priorities)
+            return (agent, replay_state), metrics
+
+        return jax.lax.scan(one_update, (agent, replay_state), jax.random.split(key, config.updates_per_iter))
+
+    def iteration(state: TrainState, _):
+        key, action_key, env_key, update_key = jax.random.split(state.key, 4)
+        action = collect_action(state, action_key)
+        obs = state.env.core.obs
+        env_state, step = env.step(state.env, action, env_key)
+        replay_state = replay.add(state.replay, Transition(obs=obs, action=action, reward=step.reward,
+                                                           next_obs=step.next_obs, terminated=step.terminated))
+        env_steps = state.env_steps + n_envs
+
+        def train(args):
+            agent, replay_state = args
+            (agent, replay_state), metrics = gradient_updates(agent, replay_state, state.hparams, update_key)
+            return agent, replay_state, jax.tree.map(jnp.mean, metrics)
+
+        def no_train(args):
+            agent, replay_state = args
+            zero = jnp.float32(0.0)
+            return agent, replay_state, UpdateMetrics(zero, zero, zero, zero)
+
+        # No updates during warm-up; the first updates run once warmup_steps transitions are stored.
+        trained = env_steps >= config.warmup_steps
+        agent, replay_state, metrics = jax.lax.cond(trained, train, no_train, (state.agent, replay_state))
+        ended = step.ended
+        out = dict(trained=trained.astype(jnp.float32), metrics=metrics, ended=jnp.sum(ended),
+                   ended_return=jnp.sum(ended * step.episode_return))
+        new_state = state.replace(agent=agent, replay=replay_state, env=env_state, key=key, env_steps=env_steps)
+        return new_state, out
+
+    def evaluate(actor_params, key: jax.Array, episodes: int) -> EvalResult:
+        """Deterministic policy on ``episodes`` vectorised test episodes of episode_length steps."""
+        eval_state = env.reset(key, episodes)
+
+        def body(carry, _):
+            env_state, alive, total = carry
+            action = networks.actor_apply(actor_params, env_state.core.obs)
+            core = jax.vmap(env.env.step)(env_state.core, action)
+            total = total + alive * core.reward
+            alive = alive * (1.0 - core.done)
+            return (env_state.replace(core=core), alive, total), None
+
+        init = (eval_state, jnp.ones(episodes), jnp.zeros(episodes))
+        (_, _, returns), _ = jax.lax.scan(body, init, None, length=config.episode_length)
+        return EvalResult(returns=returns, mean=jnp.mean(returns), max=jnp.max(returns), std=jnp.std(returns))
+
+    def chunk(state: TrainState) -> tuple[TrainState, ChunkMetrics]:
+        state, out = jax.lax.scan(iteration, state, None, length=config.iters_per_chunk)
+        eval_key, run_key = jax.random.split(state.key)
+        state = state.replace(key=run_key)
+        test = evaluate(state.agent.actor_params, eval_key, config.eval_episodes)
+        n_trained = jnp.maximum(jnp.sum(out["trained"]), 1.0)
+        m = out["metrics"]
+        n_actor = jnp.maximum(jnp.sum(m.actor_updated), 1e-9)
+        episodes = jnp.sum(out["ended"])
+        metrics = ChunkMetrics(
+            env_steps=state.env_steps, test_return=test.mean,
+            train_return=jnp.where(episodes > 0, jnp.sum(out["ended_return"]) / jnp.maximum(episodes, 1), jnp.nan),
+            episodes=episodes,
+            critic_loss=jnp.sum(m.critic_loss * out["trained"]) / n_trained,
+            actor_loss=jnp.sum(m.actor_loss * m.actor_updated) / n_actor,
+            q_mean=jnp.sum(m.q_mean * out["trained"]) / n_trained)
+        return state, metrics
+
+    def final_eval(state: TrainState) -> EvalResult:
+        # A key of its own (folded from the run key, which is not advanced), so that the final evaluation
+        # leaves the training state untouched.
+        return evaluate(state.agent.actor_params, jax.random.fold_in(state.key, 0x5EED), config.final_eval_episodes)
+
+    return Trainer(init=init, chunk=chunk, evaluate=evaluate, final_eval=final_eval, env=env, networks=networks,
+                   replay=replay)

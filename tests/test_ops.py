@@ -1,0 +1,54 @@
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from spgjax import ops
+
+
+def test_td_target_known_values():
+    assert float(ops.td_target(jnp.float32(1.0), jnp.float32(0.0), jnp.float32(0.9), jnp.float32(2.0))) == \
+        pytest.approx(1.0 + 0.9 * 2.0)
+    # Termination: no bootstrap.
+    assert float(ops.td_target(jnp.float32(1.0), jnp.float32(1.0), jnp.float32(0.9), jnp.float32(2.0))) == 1.0
+    batched = jax.vmap(ops.td_target, in_axes=(0, 0, None, 0))(
+        jnp.array([0.0, 1.0, -1.0]), jnp.array([0.0, 0.0, 1.0]), jnp.float32(0.5), jnp.array([4.0, -2.0, 7.0]))
+    np.testing.assert_allclose(batched, [2.0, 0.0, -1.0])
+
+
+def test_td_target_has_no_gradient():
+    grad = jax.grad(lambda q: ops.td_target(jnp.float32(0.0), jnp.float32(0.0), jnp.float32(0.9), q))(2.0)
+    assert float(grad) == 0.0
+
+
+def test_td_target_rank_check():
+    with pytest.raises(AssertionError):
+        ops.td_target(jnp.zeros(3), jnp.zeros(3), jnp.float32(0.9), jnp.zeros(3))
+
+
+def test_polyak_known_values():
+    online = {"w": jnp.array([1.0, 2.0]), "b": jnp.float32(10.0)}
+    target = {"w": jnp.array([0.0, 0.0]), "b": jnp.float32(0.0)}
+    new = ops.polyak(online, target, jnp.float32(0.25))
+    np.testing.assert_allclose(new["w"], [0.25, 0.5])
+    np.testing.assert_allclose(new["b"], 2.5)
+    # Repeated updates converge geometrically: after n steps, 1 - (1 - tau)^n of the way.
+    t = target
+    for _ in range(3):
+        t = ops.polyak(online, t, jnp.float32(0.25))
+    np.testing.assert_allclose(t["b"], 10.0 * (1 - 0.75**3), rtol=1e-6)
+
+
+def test_smoothed_target_action_clips_noise_and_action():
+    action = jnp.array([0.9, -0.2, 0.0])
+    noise = jnp.array([10.0, -10.0, 0.1])
+    out = ops.smoothed_target_action(action, noise, jnp.float32(0.2), jnp.float32(0.5))
+    np.testing.assert_allclose(out, [1.0, -0.7, 0.02], rtol=1e-6)
+    # DDPG: no smoothing.
+    np.testing.assert_allclose(ops.smoothed_target_action(action, noise, jnp.float32(0.0), jnp.float32(0.5)), action)
+
+
+def test_clipped_double_q():
+    assert float(ops.clipped_double_q(jnp.array([3.0, -1.0]))) == -1.0
+    chex.assert_rank(jax.vmap(ops.clipped_double_q, in_axes=1)(jnp.ones((2, 5))), 1)
