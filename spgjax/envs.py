@@ -74,6 +74,12 @@ class StepResult(NamedTuple):
         return jnp.maximum(self.terminated, self.truncated)
 
 
+def _strong(tree):
+    # brax makes some leaves (reward, done, info) weakly typed in reset or step but not in the other; a
+    # state whose types change after a step would retrace the training chunk, so all leaves are made strong.
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), tree)
+
+
 class VecEnv:
     """Pure functions over a batch of independent environments of one brax env."""
 
@@ -83,15 +89,18 @@ class VecEnv:
         self.obs_size = int(env.observation_size)
         self.action_size = int(env.action_size)
 
+    def _reset(self, key: jax.Array, num_envs: int):
+        return _strong(jax.vmap(self.env.reset)(jax.random.split(key, num_envs)))
+
     def reset(self, key: jax.Array, num_envs: int) -> VecEnvState:
-        core = jax.vmap(self.env.reset)(jax.random.split(key, num_envs))
+        core = self._reset(key, num_envs)
         zeros = jnp.zeros((num_envs,), jnp.float32)
         return VecEnvState(core=core, episode_step=jnp.zeros((num_envs,), jnp.int32), episode_return=zeros)
 
     def step(self, state: VecEnvState, action: jax.Array, key: jax.Array) -> tuple[VecEnvState, StepResult]:
         """Step every env with ``action`` [n, A]; envs whose episode ended restart from a fresh random state."""
         num_envs = action.shape[0]
-        stepped = jax.vmap(self.env.step)(state.core, action)
+        stepped = _strong(jax.vmap(self.env.step)(state.core, action))
         episode_step = state.episode_step + 1
         episode_return = state.episode_return + stepped.reward
         terminated = stepped.done.astype(jnp.float32)
@@ -99,7 +108,7 @@ class VecEnv:
         ended = jnp.maximum(terminated, truncated) > 0
 
         def reset_ended(stepped):
-            fresh = jax.vmap(self.env.reset)(jax.random.split(key, num_envs))
+            fresh = self._reset(key, num_envs)
             # Brax's step may add bookkeeping to info/metrics; keep the tree of `fresh` equal to `stepped`'s.
             fresh = fresh.replace(info={**stepped.info, **fresh.info},
                                   metrics={**stepped.metrics, **fresh.metrics})

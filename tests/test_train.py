@@ -1,0 +1,97 @@
+"""The compiled training loop: vmap-over-seeds equivalence, determinism, no retracing, no key reuse."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from spgjax import make_train, resolve
+
+SMALL = dict(env="inverted_pendulum", steps=600, eval_every=200, warmup_steps=200, batch_size=32,
+             actor_hidden=(32, 32), critic_hidden=(32, 32), episode_length=100, final_eval_episodes=2)
+
+
+def _setup(algo="td3", **kw):
+    config, hparams = resolve({**SMALL, "algo": algo, **kw})
+    return make_train(config), config, hparams
+
+
+def _run_single(trainer, config, hparams, seed):
+    state = jax.jit(trainer.init)(jax.random.key(seed), hparams)
+    chunk = jax.jit(trainer.chunk)
+    metrics = []
+    for _ in range(config.num_chunks):
+        state, m = chunk(state)
+        metrics.append(m)
+    return state, metrics
+
+
+def test_vmap_over_seeds_equals_each_seed_alone():
+    trainer, config, hparams = _setup(num_envs=2, updates_per_step=0.5)
+    seeds = [3, 4, 5]
+    keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
+    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(keys, hparams)
+    chunk = jax.jit(jax.vmap(trainer.chunk))
+    vmetrics = []
+    for _ in range(config.num_chunks):
+        state, m = chunk(state)
+        vmetrics.append(m)
+    for i, seed in enumerate(seeds):
+        alone, metrics = _run_single(trainer, config, hparams, seed)
+        # Tolerance, not bitwise: XLA may fuse and vectorise a batched program differently from the
+        # unbatched one, so float32 results can differ in the last bits; anything systematic would be far larger.
+        jax.tree.map(lambda v, a: np.testing.assert_allclose(v[i], a, rtol=1e-4, atol=1e-5),
+                     state.agent.actor_params, alone.agent.actor_params)
+        for vm, m in zip(vmetrics, metrics):
+            np.testing.assert_allclose(vm.test_return[i], m.test_return, rtol=1e-4, atol=1e-3)
+            np.testing.assert_allclose(vm.critic_loss[i], m.critic_loss, rtol=1e-3, atol=1e-5)
+        assert int(state.env_steps[i]) == int(alone.env_steps) == config.steps
+    # Different seeds learn different things.
+    assert not np.allclose(state.agent.actor_params["params"]["Dense_0"]["kernel"][0],
+                           state.agent.actor_params["params"]["Dense_0"]["kernel"][1])
+
+
+def test_deterministic():
+    trainer, config, hparams = _setup("ddpg")
+    a, ma = _run_single(trainer, config, hparams, 0)
+    b, mb = _run_single(trainer, config, hparams, 0)
+    jax.tree.map(lambda x, y: np.testing.assert_array_equal(x, y), a.agent, b.agent)
+    jax.tree.map(lambda x, y: np.testing.assert_array_equal(x, y), ma, mb)
+
+
+def test_chunk_compiles_once():
+    trainer, config, hparams = _setup(steps=800)
+    traces = []
+
+    def counted(state):
+        traces.append(1)
+        return trainer.chunk(state)
+
+    chunk = jax.jit(counted, donate_argnums=0)
+    state = jax.jit(trainer.init)(jax.random.key(0), hparams)
+    for _ in range(config.num_chunks):
+        state, _ = chunk(state)
+    assert config.num_chunks == 4
+    assert len(traces) == 1
+
+
+def test_no_key_reuse():
+    trainer, config, hparams = _setup(steps=400)
+    with jax.debug_key_reuse(True):
+        state = jax.jit(trainer.init)(jax.random.key(0), hparams)
+        state, _ = jax.jit(trainer.chunk)(state)
+        state, _ = trainer.chunk(state)  # also un-jitted, where the checker sees every op
+        jax.jit(trainer.final_eval)(state)
+
+
+def test_warmup_then_updates_and_delay():
+    trainer, config, hparams = _setup("td3", steps=400, warmup_steps=200, eval_every=200)
+    state = jax.jit(trainer.init)(jax.random.key(0), hparams)
+    chunk = jax.jit(trainer.chunk)
+    state, m = chunk(state)
+    # The first chunk is all warm-up: no update. (Updates start when env_steps reaches warmup_steps.)
+    assert int(state.agent.num_updates) == 1 and float(m.critic_loss) > 0
+    state, m = chunk(state)
+    assert int(state.agent.num_updates) == 201
+    # TD3: the actor's optimiser took one step per two critic updates.
+    assert int(state.agent.actor_opt_state.inner_state[0].count) == 100
+    assert int(state.agent.critic_opt_state.inner_state[0].count) == 201
