@@ -9,7 +9,9 @@ it), and each reset draws a fresh random initial state.
 
 from __future__ import annotations
 
-import logging
+import contextlib
+import os
+import sys
 import warnings
 from typing import Any, NamedTuple
 
@@ -20,11 +22,33 @@ from flax import struct
 from spgjax.config import BACKENDS, BRAX_ENVS, ConfigError
 
 
+@contextlib.contextmanager
+def _silenced():
+    """Silence what brax and MuJoCo print while loading (not errors: those still raise).
+
+    mujoco.mjx prints "Failed to import warp" (an optional GPU backend) and MuJoCo's compiler prints a
+    deprecation notice for brax's models at the C level, so file descriptors 1 and 2 are redirected too.
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        with warnings.catch_warnings(), contextlib.redirect_stdout(open(os.devnull, "w")):
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved + [devnull]:
+            os.close(fd)
+
+
 def _quiet_import_brax():
-    # brax prints "Failed to import warp" through logging at import time; that is noise for users.
-    logging.getLogger().setLevel(max(logging.getLogger().level, logging.ERROR))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with _silenced():
         import brax.envs  # noqa: F401
     return brax
 
@@ -151,7 +175,6 @@ def make_env(name: str, backend: str = "auto", episode_length: int = 1000, **kwa
     backend = resolve_backend(name, backend)
     brax = _quiet_import_brax()
     _patch_brax_fluid()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with _silenced():
         env = brax.envs.get_environment(name, backend=backend, **kwargs)
     return VecEnv(env, episode_length)

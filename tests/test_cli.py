@@ -1,0 +1,133 @@
+"""experiments/run.py end to end: bad input, outputs, determinism, checkpoint round trip, kill and resume."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUN = [sys.executable, os.path.join(ROOT, "experiments", "run.py")]
+TINY = ["--env", "inverted_pendulum", "--eval-every", "200", "--warmup-steps", "200", "--batch-size", "32",
+        "--actor-hidden", "32", "32", "--critic-hidden", "32", "32", "--episode-length", "100",
+        "--final-eval-episodes", "3", "--quiet"]
+
+
+def run(args, **kw):
+    return subprocess.run(RUN + args, capture_output=True, text=True, cwd=ROOT, **kw)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--env", "cartpole"], "cartpole"),
+    (["--algo", "ppo2"], "ppo2"),
+    (["--steps", "0"], "--steps"),
+    (["--steps", "-5"], "--steps"),
+    (["--seeds", "0"], "--seeds"),
+    (["--num-envs", "0"], "--num-envs"),
+    (["--batch-size", "-1"], "--batch-size"),
+    (["--actor-hidden", "0"], "--actor-hidden"),
+    (["--steps", "1000", "--eval-every", "500", "--batch-size", "2000", "--warmup-steps", "2000"], "larger than the replay"),
+    (["--buffer-size", "100", "--batch-size", "256"], "larger than the replay"),
+    (["--steps", "abc"], "abc"),
+    (["--backend", "warp"], "warp"),
+    (["--resume", "/nonexistent/run"], "/nonexistent/run"),
+    (["--no-such-flag"], "--no-such-flag"),
+])
+def test_bad_input_one_line_exit_2(args, needle, tmp_path):
+    out = tmp_path / "out"
+    result = run(args + ["--out", str(out)] if "--resume" not in args else args)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert needle in lines[0] and "Traceback" not in result.stderr
+    assert not out.exists()  # nothing was written
+
+
+def test_valid_values_are_named():
+    result = run(["--env", "cartpole"])
+    assert "halfcheetah" in result.stderr and "swimmer" in result.stderr
+    result = run(["--algo", "x"])
+    assert "ddpg" in result.stderr and "td3" in result.stderr
+
+
+def test_help_documents_flags():
+    result = run(["--help"])
+    assert result.returncode == 0
+    for text in ["--algo", "--env", "--steps", "--seeds", "--out", "--resume", "--checkpoint-every", "--eval-every",
+                 "--num-envs", "--batch-size", "--actor-lr", "--gamma", "--tau", "Polyak rate"]:
+        assert text in result.stdout
+
+
+def test_existing_out_is_not_overwritten(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "keep.txt").write_text("precious")
+    result = run(TINY + ["--steps", "400", "--out", str(out)])
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+    assert (out / "keep.txt").read_text() == "precious" and sorted(os.listdir(out)) == ["keep.txt"]
+
+
+def test_resume_with_broken_folder_loses_nothing(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "config.json").write_text("{not json")
+    result = run(["--resume", str(out)])
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+    assert (out / "config.json").read_text() == "{not json"
+
+
+def _table(path, drop=("fps",)):
+    with open(path, newline="") as f:
+        return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(f)]
+
+
+def test_outputs_and_same_command_twice_identical(tmp_path):
+    args = TINY + ["--steps", "600", "--seeds", "2", "--algo", "ddpg"]
+    a = run(args + ["--out", str(tmp_path / "a")])
+    assert a.returncode == 0, a.stderr
+    b = run(args + ["--out", str(tmp_path / "b")])
+    assert b.returncode == 0, b.stderr
+    for name in ["config.json", "metrics.csv", "summary.json", "checkpoints"]:
+        assert (tmp_path / "a" / name).exists()
+    assert (tmp_path / "a" / "summary.json").read_text() == (tmp_path / "b" / "summary.json").read_text()
+    assert _table(tmp_path / "a" / "metrics.csv") == _table(tmp_path / "b" / "metrics.csv")
+    rows = _table(tmp_path / "a" / "metrics.csv", drop=())
+    assert [int(r["step"]) for r in rows] == [200, 200, 400, 400, 600, 600]
+    assert {r["seed"] for r in rows} == {"0", "1"}
+    assert {"test_return", "fps", "critic_loss", "actor_loss", "q_mean"} <= set(rows[0])
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    per_seed = summary["final_eval"]["per_seed"]
+    assert len(per_seed) == 2 and len(per_seed[0]["returns"]) == 3
+    assert per_seed[0]["max"] == max(per_seed[0]["returns"])
+    config = json.loads((tmp_path / "a" / "config.json").read_text())
+    assert config["train"]["algo"] == "ddpg" and config["train"]["actor_hidden"] == [32, 32]
+
+
+def test_kill_and_resume_gives_identical_results(tmp_path):
+    args = TINY + ["--steps", "3000", "--checkpoint-every", "400", "--algo", "td3", "--seeds", "2"]
+    full = run(args + ["--out", str(tmp_path / "full")])
+    assert full.returncode == 0, full.stderr
+
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(RUN + args + ["--out", str(out)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    # Kill (SIGKILL: no clean-up) as soon as the first checkpoint is complete.
+    while time.time() < deadline and not (out / "checkpoints" / "400").exists():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "summary.json").exists(), "the run finished before it could be killed"
+    resumed = run(["--resume", str(out), "--quiet"])
+    assert resumed.returncode == 0, resumed.stderr
+    assert (out / "summary.json").read_text() == (tmp_path / "full" / "summary.json").read_text()
+    assert _table(out / "metrics.csv") == _table(tmp_path / "full" / "metrics.csv")
+
+
+def test_resume_rejects_other_flags(tmp_path):
+    result = run(["--resume", str(tmp_path), "--steps", "10"])
+    assert result.returncode == 2 and "--steps" in result.stderr
