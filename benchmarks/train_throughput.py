@@ -31,11 +31,11 @@ def measure(algo: str, env: str, seeds: int, chunks: int, eval_every: int, num_e
     steps = eval_every * (chunks + 1)
     config, hparams = resolve(dict(algo=algo, env=env, steps=steps, eval_every=eval_every, warmup_steps=eval_every,
                                    num_envs=num_envs, seeds=seeds, buffer_size=steps))
-    trainer = make_train(config)
+    trainer = make_train(config, seed_axis="seed")
     keys = jax.vmap(jax.random.key)(jnp.arange(seeds, dtype=jnp.uint32))
     t0 = time.perf_counter()
     state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(keys, hparams)
-    chunk = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0).lower(state).compile()
+    chunk = jax.jit(jax.vmap(trainer.chunk, axis_name="seed"), donate_argnums=0).lower(state).compile()
     compile_s = time.perf_counter() - t0
     state, m = chunk(state)
     jax.block_until_ready(m)

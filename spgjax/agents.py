@@ -92,8 +92,11 @@ def make_spec(algo: str, networks: Networks, policy_delay: int) -> AlgoSpec:
     raise ValueError(f"unknown algo {algo!r}")
 
 
-def make_update(spec: AlgoSpec, networks: Networks):
-    """One gradient update: critic regression every call, actor and targets every ``policy_delay``-th."""
+def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None):
+    """One gradient update: critic regression every call, actor and targets every ``policy_delay``-th.
+
+    ``seed_axis``: the name of an enclosing vmap over seeds, so that the delay stays a real branch.
+    """
     optimizer = make_optimizer()
 
     def critic_targets(agent: AgentState, batch: Transition, hparams, key: jax.Array) -> jax.Array:
@@ -141,7 +144,7 @@ def make_update(spec: AlgoSpec, networks: Networks):
         # TD3's delay: the actor and the targets follow the critic every policy_delay-th update (counted
         # after this critic update, so update 2, 4, ... with delay 2). DDPG: delay 1, every update.
         do_actor = (agent.num_updates % spec.policy_delay) == 0
-        agent, a_loss = jax.lax.cond(do_actor, actor_step, skip, agent)
+        agent, a_loss = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
         metrics = UpdateMetrics(critic_loss=c_loss, actor_loss=a_loss, q_mean=jnp.mean(qs[0]),
                                 actor_updated=do_actor.astype(jnp.float32))
         # Priorities for a prioritised buffer: the first critic's absolute TD error.

@@ -56,11 +56,11 @@ class TrainConfig:
 
     algo: Literal["ddpg", "td3"] = "td3"
     """Algorithm: ddpg (thesis Alg. 3) or td3 (thesis 3.1.5)."""
-    env: str = "inverted_pendulum"
+    env: str = "halfcheetah"
     """Brax environment name."""
     backend: str = "auto"
     """Brax physics backend: auto (spring, the fastest measured, or generalized where brax has only that: swimmer), spring, positional, generalized, mjx."""
-    steps: int = 30_000
+    steps: int = 100_000
     """Environment steps per seed, warm-up included (all envs together)."""
     seed: int = 0
     """First seed; seeds seed, seed+1, ... run as one vmapped program."""

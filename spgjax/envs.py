@@ -20,6 +20,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from spgjax.config import BACKENDS, BRAX_ENVS, ConfigError
+from spgjax.ops import any_across
 
 
 @contextlib.contextmanager
@@ -121,8 +122,12 @@ class VecEnv:
         zeros = jnp.zeros((num_envs,), jnp.float32)
         return VecEnvState(core=core, episode_step=jnp.zeros((num_envs,), jnp.int32), episode_return=zeros)
 
-    def step(self, state: VecEnvState, action: jax.Array, key: jax.Array) -> tuple[VecEnvState, StepResult]:
-        """Step every env with ``action`` [n, A]; envs whose episode ended restart from a fresh random state."""
+    def step(self, state: VecEnvState, action: jax.Array, key: jax.Array,
+             axis_name: str | None = None) -> tuple[VecEnvState, StepResult]:
+        """Step every env with ``action`` [n, A]; envs whose episode ended restart from a fresh random state.
+
+        ``axis_name``: the name of an enclosing ``jax.vmap`` axis (over seeds), if any; see ``reset_needed``.
+        """
         num_envs = action.shape[0]
         stepped = _strong(jax.vmap(self.env.step)(state.core, action))
         episode_step = state.episode_step + 1
@@ -143,9 +148,8 @@ class VecEnv:
 
             return jax.tree.map(select, fresh, stepped)
 
-        # A reset costs about two steps; most steps end no episode, so skip it then. (Under a vmap over
-        # seeds the predicate is batched and lax.cond becomes a select: correct, just not skipped.)
-        core = jax.lax.cond(jnp.any(ended), reset_ended, lambda s: s, stepped)
+        # A reset costs about two steps and most steps end no episode, so it runs only when one did.
+        core = jax.lax.cond(any_across(jnp.any(ended), axis_name), reset_ended, lambda s: s, stepped)
         result = StepResult(reward=stepped.reward, next_obs=stepped.obs, terminated=terminated,
                             truncated=truncated, episode_return=episode_return)
         new_state = VecEnvState(core=core, episode_step=jnp.where(ended, 0, episode_step),

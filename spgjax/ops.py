@@ -44,3 +44,16 @@ def clipped_double_q(next_qs: jax.Array) -> jax.Array:
 def polyak(online, target, tau: jax.Array):
     """target <- (1 - tau) target + tau online, leaf by leaf (DDPG Alg. 3 line 15)."""
     return optax.incremental_update(online, target, step_size=tau)
+
+
+def any_across(predicate: jax.Array, axis_name: str | None) -> jax.Array:
+    """``predicate`` made true for all members of the vmap axis ``axis_name`` if it is true for any.
+
+    Under ``jax.vmap`` a ``lax.cond`` whose predicate is batched turns into a select that computes both
+    branches. Reducing the predicate over the named axis makes it unbatched, so the cond really skips; where
+    the predicate is the same for every seed (warm-up, TD3's delay) this changes nothing else, and where it
+    is not (an episode ended in some seed) the branch's own masking keeps each seed's result exact.
+    """
+    if axis_name is None:
+        return predicate
+    return jax.lax.pmax(predicate, axis_name)

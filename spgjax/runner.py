@@ -25,6 +25,7 @@ from spgjax.config import ConfigError, HParams, TrainConfig, from_dict, resolve,
 
 METRIC_COLUMNS = ("step", "seed", "test_return", "train_return", "episodes", "critic_loss", "actor_loss", "q_mean",
                   "fps")
+SEED_AXIS = "seed"
 # Columns that measure wall-clock time: they differ between two runs of the same command.
 TIMING_COLUMNS = ("fps",)
 
@@ -104,7 +105,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         if not quiet:
             print(msg, file=sys.stderr, flush=True)
 
-    trainer = make_train(config)
+    trainer = make_train(config, seed_axis=SEED_AXIS)
     log(f"spgjax: {config.algo} on {config.env} ({trainer.env.obs_size} obs, {trainer.env.action_size} actions), "
         f"{config.seeds} seed(s) x {config.num_envs} env(s), {config.steps} steps, jax {jax.__version__} on "
         f"{jax.devices()[0].device_kind}")
@@ -114,7 +115,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     seeds = [config.seed + i for i in range(config.seeds)]
     keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, dtype=jnp.uint32))
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    chunk = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
+    chunk = jax.jit(jax.vmap(trainer.chunk, axis_name=SEED_AXIS), donate_argnums=0)
     final_eval = jax.jit(jax.vmap(trainer.final_eval))
 
     metrics_path = os.path.join(out, "metrics.csv")

@@ -21,6 +21,7 @@ from flax import struct
 from spgjax.agents import AgentState, UpdateMetrics, init_agent, make_spec, make_update
 from spgjax.config import HParams, TrainConfig
 from spgjax.envs import VecEnv, VecEnvState, make_env
+from spgjax.ops import any_across
 from spgjax.networks import Networks, make_networks
 from spgjax.replay import ReplayBuffer, ReplayState, Transition, uniform_replay
 
@@ -74,13 +75,18 @@ def hparams_to_arrays(hparams: HParams) -> HParams:
     return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), hparams)
 
 
-def make_train(config: TrainConfig, env: VecEnv | None = None) -> Trainer:
-    """Pure functions for one seed's run of ``config`` (any env with brax's interface can be passed)."""
+def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | None = None) -> Trainer:
+    """Pure functions for one seed's run of ``config`` (any env with brax's interface can be passed).
+
+    ``seed_axis``: when the functions run under ``jax.vmap(..., axis_name=seed_axis)`` over seeds, naming the
+    axis lets the loop's branches (warm-up, TD3's delay, env resets) stay real branches instead of selects
+    (``ops.any_across``); results are unchanged. Leave it None when the functions are not vmapped by name.
+    """
     env = env if env is not None else make_env(config.env, config.backend, config.episode_length)
     networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
                              config.critic_action_layer, config.num_critics)
     spec = make_spec(config.algo, networks, config.policy_delay)
-    update = make_update(spec, networks)
+    update = make_update(spec, networks, seed_axis)
     replay = uniform_replay(config.replay_capacity, config.batch_size)
     n_envs, action_size = config.num_envs, env.action_size
 
@@ -117,7 +123,7 @@ def make_train(config: TrainConfig, env: VecEnv | None = None) -> Trainer:
         key, action_key, env_key, update_key = jax.random.split(state.key, 4)
         action = collect_action(state, action_key)
         obs = state.env.core.obs
-        env_state, step = env.step(state.env, action, env_key)
+        env_state, step = env.step(state.env, action, env_key, seed_axis)
         replay_state = replay.add(state.replay, Transition(obs=obs, action=action, reward=step.reward,
                                                            next_obs=step.next_obs, terminated=step.terminated))
         env_steps = state.env_steps + n_envs
@@ -134,7 +140,8 @@ def make_train(config: TrainConfig, env: VecEnv | None = None) -> Trainer:
 
         # No updates during warm-up; the first updates run once warmup_steps transitions are stored.
         trained = env_steps >= config.warmup_steps
-        agent, replay_state, metrics = jax.lax.cond(trained, train, no_train, (state.agent, replay_state))
+        agent, replay_state, metrics = jax.lax.cond(any_across(trained, seed_axis), train, no_train,
+                                                    (state.agent, replay_state))
         ended = step.ended
         out = dict(trained=trained.astype(jnp.float32), metrics=metrics, ended=jnp.sum(ended),
                    ended_return=jnp.sum(ended * step.episode_return))

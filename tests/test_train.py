@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from spgjax import make_train, resolve
 
@@ -25,12 +26,15 @@ def _run_single(trainer, config, hparams, seed):
     return state, metrics
 
 
-def test_vmap_over_seeds_equals_each_seed_alone():
+@pytest.mark.parametrize("seed_axis", [None, "seed"])
+def test_vmap_over_seeds_equals_each_seed_alone(seed_axis):
+    # With the axis named, the loop's branches stay branches (ops.any_across); without, they become selects.
     trainer, config, hparams = _setup(num_envs=2, updates_per_step=0.5)
+    vtrainer = make_train(config, seed_axis=seed_axis)
     seeds = [3, 4, 5]
     keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
-    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(keys, hparams)
-    chunk = jax.jit(jax.vmap(trainer.chunk))
+    state = jax.jit(jax.vmap(vtrainer.init, in_axes=(0, None)))(keys, hparams)
+    chunk = jax.jit(jax.vmap(vtrainer.chunk, axis_name=seed_axis))
     vmetrics = []
     for _ in range(config.num_chunks):
         state, m = chunk(state)

@@ -1,0 +1,34 @@
+"""Orbax round trip of the whole training state."""
+
+import jax
+import numpy as np
+
+from spgjax import make_train, resolve
+from spgjax.checkpoint import Checkpointer
+
+
+def test_round_trip_restores_everything(tmp_path):
+    config, hparams = resolve(dict(algo="td3", env="inverted_pendulum", steps=400, eval_every=200, warmup_steps=100,
+                                   batch_size=32, actor_hidden=(32,), critic_hidden=(32,), episode_length=50))
+    trainer = make_train(config)
+    init = jax.jit(trainer.init)
+    chunk = jax.jit(trainer.chunk)
+    state, _ = chunk(init(jax.random.key(0), hparams))
+    ckpt = Checkpointer(str(tmp_path / "ckpt"))
+    ckpt.save(200, state)
+    restored = Checkpointer(str(tmp_path / "ckpt")).restore(init(jax.random.key(99), hparams))
+    # Every leaf (params, optimiser moments, replay contents and pointers, env states, keys, counters) is equal.
+    flat_a, tree_a = jax.tree.flatten(state)
+    flat_b, tree_b = jax.tree.flatten(restored)
+    assert tree_a == tree_b
+    for a, b in zip(flat_a, flat_b):
+        if jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key):
+            a, b = jax.random.key_data(a), jax.random.key_data(b)
+        np.testing.assert_array_equal(a, b)
+    obs = state.env.core.obs
+    np.testing.assert_array_equal(trainer.networks.actor_apply(state.agent.actor_params, obs),
+                                  trainer.networks.actor_apply(restored.agent.actor_params, obs))
+    # And training continues identically.
+    _, m1 = chunk(state)
+    _, m2 = chunk(restored)
+    jax.tree.map(np.testing.assert_array_equal, m1, m2)
