@@ -22,6 +22,8 @@ BRAX_ENVS: tuple[str, ...] = (
     "halfcheetah", "hopper", "walker2d", "ant", "humanoid", "reacher", "swimmer", "inverted_pendulum",
     "inverted_double_pendulum", "pusher", "humanoidstandup",
 )
+# brax implements swimmer (fluid drag) on the generalized pipeline only.
+ONLY_GENERALIZED: tuple[str, ...] = ("swimmer",)
 BACKENDS: tuple[str, ...] = ("auto", "spring", "positional", "generalized", "mjx")
 ALGOS: tuple[str, ...] = ("ddpg", "td3")
 
@@ -121,6 +123,9 @@ class TrainConfig:
             raise ConfigError(f"unknown --env {self.env!r}; valid: {', '.join(BRAX_ENVS)}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"unknown --backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
+        if self.env in ONLY_GENERALIZED and self.backend not in ("auto", "generalized"):
+            raise ConfigError(f"brax's {self.env} runs on the generalized backend only, not {self.backend!r}; "
+                              "valid: auto, generalized")
         for name in ("steps", "seeds", "num_envs", "batch_size", "buffer_size", "eval_every",
                      "eval_episodes", "final_eval_episodes", "episode_length", "policy_delay", "num_critics"):
             value = getattr(self, name)

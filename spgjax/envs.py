@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.config import BACKENDS, BRAX_ENVS, ConfigError
+from spgjax.config import BACKENDS, BRAX_ENVS, ONLY_GENERALIZED, ConfigError
 from spgjax.ops import any_across
 
 
@@ -157,15 +157,11 @@ class VecEnv:
         return new_state, result
 
 
-# brax implements swimmer (fluid drag) on the generalized pipeline only.
-_ONLY_GENERALIZED = ("swimmer",)
-
-
 def resolve_backend(name: str, backend: str) -> str:
     """``auto`` is spring, the fastest backend measured on CPU (benchmarks/RESULTS.md), where brax has it."""
     if backend == "auto":
-        return "generalized" if name in _ONLY_GENERALIZED else "spring"
-    if name in _ONLY_GENERALIZED and backend != "generalized":
+        return "generalized" if name in ONLY_GENERALIZED else "spring"
+    if name in ONLY_GENERALIZED and backend != "generalized":
         raise ConfigError(f"brax's {name} runs on the generalized backend only, not {backend!r}; valid: auto, generalized")
     return backend
 

@@ -90,7 +90,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         config, hparams, out, resuming, quiet = _prepare(argv)
     except ConfigError as err:
         _fail(str(err))
-    return train_and_log(config, hparams, out, resuming=resuming, quiet=quiet)
+    try:
+        return train_and_log(config, hparams, out, resuming=resuming, quiet=quiet)
+    except KeyboardInterrupt:
+        sys.stderr.write(f"\nrun.py: interrupted; continue from the last checkpoint with: "
+                         f"python experiments/run.py --resume {out}\n")
+        return 130
 
 
 def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: bool = False, quiet: bool = False) -> int:
@@ -162,8 +167,8 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         if config.checkpoint_every and step % config.checkpoint_every == 0 and done < config.num_chunks:
             checkpointer.save(step, state)
         last_test = float(np.mean(metrics.test_return))
-        elapsed = time.perf_counter() - t_start
-        remaining = (config.num_chunks - done) * elapsed / max(done - start_chunk, 1)
+        # The last chunk's pace: warm-up chunks (no updates) run many times faster than training ones.
+        remaining = (config.num_chunks - done) * dt
         log(f"step {step:>9}/{config.steps}  {fps * config.seeds:>8.0f} steps/s  ETA {remaining:6.0f}s  "
             f"test return {last_test:9.2f}")
 

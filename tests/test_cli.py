@@ -34,6 +34,7 @@ def run(args, **kw):
     (["--buffer-size", "100", "--batch-size", "256"], "larger than the replay"),
     (["--steps", "abc"], "abc"),
     (["--backend", "warp"], "warp"),
+    (["--env", "swimmer", "--backend", "spring"], "generalized"),
     (["--resume", "/nonexistent/run"], "/nonexistent/run"),
     (["--no-such-flag"], "--no-such-flag"),
 ])
