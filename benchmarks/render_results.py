@@ -45,6 +45,10 @@ def main() -> None:
         for r in data["results"]:
             out.append(f"| {r['env']} | {r['backend']} | {r['num_envs']} | {r['steps_per_s']:.0f} | {r['compile_s']:.1f} |")
         out.append("")
+    gpu = [d for d in _load("*.json") if d["meta"]["platform"] == "gpu"]
+    if not gpu:
+        out += ["## GPU", "", "No GPU figures yet: no device machine could be had in the session that wrote these "
+                "scripts. The GPU command is in the docstring of each script (one device call).", ""]
     with open(os.path.join(HERE, "RESULTS.md"), "w") as f:
         f.write("\n".join(out))
 
