@@ -18,7 +18,7 @@ import math
 import os
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
 from spgjax.cli import build_parser, config_overrides
 from spgjax.config import ConfigError, HParams, TrainConfig, from_dict, resolve, to_dict
@@ -30,7 +30,7 @@ SEED_AXIS = "seed"
 TIMING_COLUMNS = ("fps",)
 
 
-def _fail(message: str) -> "typing.NoReturn":  # noqa: F821
+def _fail(message: str) -> NoReturn:
     sys.stderr.write(f"run.py: error: {message}\n")
     raise SystemExit(2)
 
