@@ -1,8 +1,8 @@
 """Off-policy actor-critic agents: one agent state, one update step, per algorithm only what differs.
 
-DDPG and TD3 (and the SPG family in a later module) share the critic regression, the target networks and
-the loop. What differs is expressed by the ``AlgoSpec``: the number of critics, TD3's target smoothing and
-policy delay, and the actor loss.
+DDPG, TD3, SPG-OffGE, SPG+TD3 and SPGR+TD3 share the critic regression, the target networks and the loop.
+What differs is expressed by the ``AlgoSpec``: TD3's target smoothing and policy delay (the number of
+critics is a network setting) and the actor loss (DPG, or SPG's regression onto the searched a*).
 """
 
 from __future__ import annotations
@@ -15,8 +15,10 @@ import optax
 from flax import struct
 
 from spgjax import ops
+from spgjax.config import TrainConfig
 from spgjax.networks import Networks
 from spgjax.replay import Transition
+from spgjax.search import linear_schedule, search_rounds, spg_search
 
 
 @struct.dataclass
@@ -37,10 +39,14 @@ class UpdateMetrics(NamedTuple):
     actor_loss: jax.Array
     q_mean: jax.Array
     actor_updated: jax.Array  # 1.0 where the (delayed) actor update ran
+    improved: jax.Array  # SPG: fraction of the batch where the search improved on mu(s); nan otherwise
 
 
-# actor_loss(actor_params, critic_params, batch, hparams, key) -> scalar loss
-ActorLoss = Callable[[Any, Any, Transition, Any, jax.Array], jax.Array]
+# actor_loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key)
+#   -> (loss, improved_fraction). critic_params is the critic after this update's critic step (DDPG and TD3
+#   differentiate through it); search_critic_params is the critic before it (SPG's Alg. 5 runs the search,
+#   line 13, before the critic step, line 16).
+ActorLoss = Callable[..., tuple[jax.Array, jax.Array]]
 
 
 class AlgoSpec(NamedTuple):
@@ -75,20 +81,74 @@ def init_agent(key: jax.Array, networks: Networks, actor_lr: jax.Array, critic_l
 def dpg_actor_loss(networks: Networks) -> ActorLoss:
     """Deterministic policy gradient: maximise Q_1(s, mu(s)) (DDPG Alg. 3 line 14; TD3 uses Q_1 too)."""
 
-    def loss(actor_params, critic_params, batch, hparams, key):
-        del hparams, key
+    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key):
+        del search_critic_params, hparams, num_updates, key
         actions = networks.actor_apply(actor_params, batch.obs)
         q1 = networks.critic_apply(critic_params, batch.obs, actions)[0]
-        return -jnp.mean(q1)
+        return -jnp.mean(q1), jnp.float32(jnp.nan)
 
     return loss
 
 
-def make_spec(algo: str, networks: Networks, policy_delay: int) -> AlgoSpec:
-    if algo == "ddpg":
-        return AlgoSpec("ddpg", dpg_actor_loss(networks), target_smoothing=False, policy_delay=policy_delay)
-    if algo == "td3":
-        return AlgoSpec("td3", dpg_actor_loss(networks), target_smoothing=True, policy_delay=policy_delay)
+def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_critic: str = "q1",
+                   regularised: bool = False, normalizer: str = "q_astar") -> ActorLoss:
+    """SPG's actor objective: regress mu(s) onto the searched a* (eq. 4.3), or SPGR's (eq. 7.1 and 7.2).
+
+        SPG:   min_theta  mean_i ||mu(s_i) - a*_i||^2
+        SPGR:  min_theta  -lambda mean_i Q_1(s_i, mu(s_i)) + mean_i ||mu(s_i) - a*_i||^2,
+               lambda = alpha / mean_i |Q_1(s_i, a*_i)|   (eq. 7.2; ``normalizer="q_mu"``: |Q_1(s_i, mu(s_i))|)
+
+    a* and lambda carry no gradient. lambda is computed afresh from each batch: the reference code
+    overwrote alpha with alpha / mean|Q| at every update, so it compounded (SPEC section 6). Rows where the
+    search found nothing better have a* = mu(s) and contribute no regression gradient.
+    """
+
+    def q_for_state(critic_params, obs):
+        def q(actions):  # actions [..., A] -> Q [...]
+            qs = networks.critic_apply(critic_params, jnp.broadcast_to(obs, actions.shape[:-1] + obs.shape), actions)
+            return qs[0] if search_critic == "q1" else jnp.min(qs, axis=0)
+
+        return q
+
+    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key):
+        policy = networks.actor_apply(actor_params, batch.obs)  # [B, A]
+        sigma2 = linear_schedule(hparams.sigma2_start, hparams.sigma2_end, hparams.sigma2_decay_steps,
+                                 num_updates.astype(jnp.float32))
+        noise = jax.random.normal(key, (policy.shape[0], num_samples, policy.shape[1]))
+        found = jax.vmap(lambda obs, mu, stored, eps: spg_search(
+            q_for_state(search_critic_params, obs), mu, stored, eps, sigma2, rounds))(
+            batch.obs, policy, batch.action, noise)
+        target = jax.lax.stop_gradient(found.action)
+        regression = jnp.mean(jnp.sum(jnp.square(policy - target), axis=-1))
+        improved = jnp.mean(found.improved.astype(jnp.float32))
+        if not regularised:
+            return regression, improved
+        q1_policy = networks.critic_apply(critic_params, batch.obs, policy)[0]
+        if normalizer == "q_astar":
+            scale = jnp.mean(jnp.abs(networks.critic_apply(critic_params, batch.obs, target)[0]))
+        else:
+            scale = jnp.mean(jnp.abs(q1_policy))
+        lam = jax.lax.stop_gradient(hparams.spgr_alpha / jnp.maximum(scale, 1e-6))
+        return -lam * jnp.mean(q1_policy) + regression, improved
+
+    return loss
+
+
+def make_spec(config: TrainConfig, networks: Networks) -> AlgoSpec:
+    """The AlgoSpec of ``config.algo``."""
+    algo, delay = config.algo, config.policy_delay
+    if algo in ("ddpg", "td3"):
+        return AlgoSpec(algo, dpg_actor_loss(networks), target_smoothing=algo == "td3", policy_delay=delay)
+    rounds = search_rounds(config.search, config.spg_samples, config.search_rounds)
+    if algo == "spg":
+        # SPG-OffGE: DDPG's critic target with mu'(s') (eq. 4.2). The reference code used the action searched
+        # for s at s' (Q'(s', a*(s))) and left the actor target unused (SPEC section 6).
+        loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic)
+        return AlgoSpec(algo, loss, target_smoothing=False, policy_delay=delay)
+    if algo in ("spg-td3", "spgr-td3"):
+        loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
+                              regularised=algo == "spgr-td3", normalizer=config.spgr_normalizer)
+        return AlgoSpec(algo, loss, target_smoothing=True, policy_delay=delay)
     raise ValueError(f"unknown algo {algo!r}")
 
 
@@ -119,6 +179,7 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
 
     def update(agent: AgentState, batch: Transition, weights: jax.Array, hparams, key: jax.Array):
         target_key, actor_key = jax.random.split(key)
+        search_critic_params, num_updates = agent.critic_params, agent.num_updates
         targets = critic_targets(agent, batch, hparams, target_key)
         (c_loss, (td_errors, qs)), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(
             agent.critic_params, batch, targets, weights)
@@ -128,25 +189,26 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
                               num_updates=agent.num_updates + 1)
 
         def actor_step(agent: AgentState):
-            a_loss, a_grads = jax.value_and_grad(spec.actor_loss)(
-                agent.actor_params, agent.critic_params, batch, hparams, actor_key)
+            (a_loss, improved), a_grads = jax.value_and_grad(spec.actor_loss, has_aux=True)(
+                agent.actor_params, agent.critic_params, search_critic_params, batch, hparams, num_updates,
+                actor_key)
             a_updates, actor_opt_state = optimizer.update(a_grads, agent.actor_opt_state, agent.actor_params)
             actor_params = optax.apply_updates(agent.actor_params, a_updates)
             agent = agent.replace(
                 actor_params=actor_params, actor_opt_state=actor_opt_state,
                 target_actor_params=ops.polyak(actor_params, agent.target_actor_params, hparams.tau),
                 target_critic_params=ops.polyak(agent.critic_params, agent.target_critic_params, hparams.tau))
-            return agent, a_loss
+            return agent, (a_loss, improved)
 
         def skip(agent: AgentState):
-            return agent, jnp.float32(0.0)
+            return agent, (jnp.float32(0.0), jnp.float32(0.0))
 
         # TD3's delay: the actor and the targets follow the critic every policy_delay-th update (counted
         # after this critic update, so update 2, 4, ... with delay 2). DDPG: delay 1, every update.
         do_actor = (agent.num_updates % spec.policy_delay) == 0
-        agent, a_loss = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
+        agent, (a_loss, improved) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
         metrics = UpdateMetrics(critic_loss=c_loss, actor_loss=a_loss, q_mean=jnp.mean(qs[0]),
-                                actor_updated=do_actor.astype(jnp.float32))
+                                actor_updated=do_actor.astype(jnp.float32), improved=improved)
         # Priorities for a prioritised buffer: the first critic's absolute TD error.
         return agent, metrics, jnp.abs(td_errors[0])
 

@@ -45,7 +45,9 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, title: str) 
         hint = hints[field.name]
         origin = typing.get_origin(hint)
         kwargs: dict[str, Any] = {}
-        if origin is tuple:
+        if hint is bool:
+            kwargs.update(action="store_const", const=True)
+        elif origin is tuple:
             kwargs.update(nargs="+", type=int, metavar="N")
         elif origin is typing.Literal:
             kwargs.update(type=str, metavar="{" + ",".join(typing.get_args(hint)) + "}")
@@ -57,7 +59,7 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, title: str) 
                            help=docs.get(field.name, "") + default.replace("%", "%%"), **kwargs)
 
 
-def build_parser() -> OneLineParser:
+def build_parser(presets: dict[str, dict[str, Any]] | None = None) -> OneLineParser:
     parser = OneLineParser(
         prog="run.py",
         description="Train an spgjax agent on a Brax environment: seeds vmapped into one compiled program, "
@@ -69,6 +71,9 @@ def build_parser() -> OneLineParser:
     run.add_argument("--resume", default=None, metavar="DIR",
                      help="Continue the run in DIR from its latest checkpoint, with its saved config.json.")
     run.add_argument("--quiet", action="store_true", help="No progress line.")
+    run.add_argument("--preset", default=None, metavar="NAME",
+                     help="Hyperparameters of a thesis table, under any flag given explicitly; one of: "
+                          + ", ".join(sorted(presets or {})) + " (experiments/presets.py).")
     add_dataclass_flags(parser, TrainConfig, "training (static: changing one recompiles)")
     add_dataclass_flags(parser, HParams, "hyperparameters (traced: vmappable)")
     return parser

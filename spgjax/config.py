@@ -25,7 +25,8 @@ BRAX_ENVS: tuple[str, ...] = (
 # brax implements swimmer (fluid drag) on the generalized pipeline only.
 ONLY_GENERALIZED: tuple[str, ...] = ("swimmer",)
 BACKENDS: tuple[str, ...] = ("auto", "spring", "positional", "generalized", "mjx")
-ALGOS: tuple[str, ...] = ("ddpg", "td3")
+ALGOS: tuple[str, ...] = ("ddpg", "td3", "spg", "spg-td3", "spgr-td3")
+SEARCH_MODES: tuple[str, ...] = ("sequential", "parallel", "chunked")
 
 
 class ConfigError(ValueError):
@@ -50,14 +51,22 @@ class HParams:
     """TD3 target policy smoothing: standard deviation of the noise on mu'(s') (ignored by DDPG)."""
     target_noise_clip: float = 0.5
     """TD3 target policy smoothing: the noise is clipped to [-clip, clip] (ignored by DDPG)."""
+    sigma2_start: float = 1.0
+    """SPG search: initial variance sigma^2 of the Gaussian perturbations (Table 7.2: 1.0; Tables 7.5, 7.6: 0.7)."""
+    sigma2_end: float = 0.01
+    """SPG search: final variance sigma^2 (thesis chapter 4: 1 -> 0.01)."""
+    sigma2_decay_steps: float = 6_000_000
+    """SPG search: gradient updates over which sigma^2 decays linearly (Tables 7.3, 7.5: 6,000,000)."""
+    spgr_alpha: float = 2.5
+    """SPGR+TD3: alpha of eq. 7.2, lambda = alpha / mean |Q| (Table 7.6: 2.5)."""
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """Static settings of one run (changing one recompiles)."""
 
-    algo: Literal["ddpg", "td3"] = "td3"
-    """Algorithm: ddpg (thesis Alg. 3) or td3 (thesis 3.1.5)."""
+    algo: Literal["ddpg", "td3", "spg", "spg-td3", "spgr-td3"] = "td3"
+    """Algorithm: ddpg (thesis Alg. 3), td3 (3.1.5), spg (SPG-OffGE, Alg. 4-5), spg-td3 (7.3.2), spgr-td3 (eq. 7.1-7.2)."""
     env: str = "halfcheetah"
     """Brax environment name."""
     backend: str = "auto"
@@ -88,6 +97,24 @@ class TrainConfig:
     """Actor and target updates happen every policy_delay-th critic update (TD3: 2)."""
     num_critics: int = 1
     """Number of critics; 2 gives TD3's clipped double Q."""
+    spg_samples: int = 8
+    """SPG search: number M of Gaussian candidates per state (Table 7.2: 8, 12, 16)."""
+    search: Literal["sequential", "parallel", "chunked"] = "sequential"
+    """SPG search mode: sequential hill climbing (thesis Alg. 4), parallel (all M around the start, one B x M critic call), chunked (K rounds of M/K)."""
+    search_rounds: int = 2
+    """SPG chunked search: number of rounds K (M must be a multiple of K)."""
+    search_critic: Literal["q1", "min"] = "q1"
+    """SPG search with twin critics: score candidates by Q1 or by min(Q1, Q2)."""
+    spgr_normalizer: Literal["q_astar", "q_mu"] = "q_astar"
+    """SPGR+TD3: lambda's normaliser, mean |Q(s, a*)| (eq. 7.2) or mean |Q(s, mu(s))| (TD3+BC, the reference code)."""
+    per: bool = False
+    """Prioritised replay (thesis chapter 4, Table 7.3): sample transition i with P(i) = p_i^alpha / sum p^alpha."""
+    per_alpha: float = 0.6
+    """Prioritised replay: priority exponent alpha (Table 7.3: 0.6)."""
+    per_beta_start: float = 0.4
+    """Prioritised replay: importance-weight exponent beta at the start, rising linearly to 1 (Table 7.3: 0.4)."""
+    per_beta_steps: int = 2_000_000
+    """Prioritised replay: gradient updates over which beta reaches 1 ("prioritized decay steps", Table 7.3: 2,000,000)."""
     episode_length: int = 1000
     """Time limit of an episode; reaching it truncates (the critic bootstraps through it)."""
     eval_every: int = 5_000
@@ -126,8 +153,13 @@ class TrainConfig:
         if self.env in ONLY_GENERALIZED and self.backend not in ("auto", "generalized"):
             raise ConfigError(f"brax's {self.env} runs on the generalized backend only, not {self.backend!r}; "
                               "valid: auto, generalized")
-        for name in ("steps", "seeds", "num_envs", "batch_size", "buffer_size", "eval_every",
-                     "eval_episodes", "final_eval_episodes", "episode_length", "policy_delay", "num_critics"):
+        for name, valid in (("search", SEARCH_MODES), ("search_critic", ("q1", "min")),
+                            ("spgr_normalizer", ("q_astar", "q_mu"))):
+            if getattr(self, name) not in valid:
+                raise ConfigError(f"unknown --{_flag(name)} {getattr(self, name)!r}; valid: {', '.join(valid)}")
+        for name in ("steps", "seeds", "num_envs", "batch_size", "buffer_size", "eval_every", "spg_samples",
+                     "search_rounds", "eval_episodes", "final_eval_episodes", "episode_length", "policy_delay",
+                     "num_critics"):
             value = getattr(self, name)
             if value <= 0:
                 raise ConfigError(f"--{_flag(name)} must be a positive integer, got {value}")
@@ -141,6 +173,12 @@ class TrainConfig:
         if self.critic_action_layer > len(self.critic_hidden):
             raise ConfigError(f"--critic-action-layer {self.critic_action_layer} is past the critic's "
                               f"{len(self.critic_hidden)} hidden layers; valid: 0..{len(self.critic_hidden)}")
+        if self.per and not (0 <= self.per_alpha <= 1 and 0 <= self.per_beta_start <= 1 and self.per_beta_steps > 0):
+            raise ConfigError(f"prioritised replay needs --per-alpha and --per-beta-start in [0, 1] and positive "
+                              f"--per-beta-steps, got {self.per_alpha}, {self.per_beta_start}, {self.per_beta_steps}")
+        if self.search == "chunked" and self.spg_samples % self.search_rounds:
+            raise ConfigError(f"--spg-samples {self.spg_samples} must be a multiple of --search-rounds "
+                              f"{self.search_rounds} for the chunked search")
         if not (self.updates_per_step > 0 and math.isfinite(self.updates_per_step)):
             raise ConfigError(f"--updates-per-step must be positive, got {self.updates_per_step}")
         if abs(self.num_envs * self.updates_per_step - self.updates_per_iter) > 1e-9 or self.updates_per_iter < 1:
@@ -172,6 +210,11 @@ def validate_hparams(hp: HParams) -> HParams:
         raise ConfigError(f"--gamma must be in [0, 1], got {hp.gamma}")
     if hp.tau > 1:
         raise ConfigError(f"--tau must be in (0, 1], got {hp.tau}")
+    if not 0 < hp.sigma2_end <= hp.sigma2_start:
+        raise ConfigError(f"--sigma2-end must be in (0, --sigma2-start], got {hp.sigma2_end} and {hp.sigma2_start}")
+    for name in ("sigma2_decay_steps", "spgr_alpha"):
+        if not getattr(hp, name) > 0:
+            raise ConfigError(f"--{_flag(name)} must be positive, got {getattr(hp, name)}")
     for name in ("expl_noise", "target_noise", "target_noise_clip"):
         if getattr(hp, name) < 0:
             raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(hp, name)}")
@@ -190,18 +233,28 @@ ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
                  policy_delay=1, batch_size=64, actor_lr=1e-4, critic_lr=1e-4),
     "td3": dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2,
                 policy_delay=2, batch_size=256, actor_lr=3e-4, critic_lr=3e-4),
+    # SPG-OffGE: DDPG's networks and critic (Table 7.2: Adam 1e-4, batch 64, M = 8, sigma^2 from 1.0);
+    # expl_noise is the lambda of Alg. 5 line 4 (a = clip(mu(s) + lambda eps)).
+    "spg": dict(actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1,
+                policy_delay=1, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8, sigma2_start=1.0),
+    # SPG+TD3 and SPGR+TD3: TD3's critic machinery, Table 7.6 (256-256, Adam 1e-4, batch 64, M = 8, sigma^2 0.7).
+    "spg-td3": dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2,
+                    policy_delay=2, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8, sigma2_start=0.7),
+    "spgr-td3": dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2,
+                     policy_delay=2, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8, sigma2_start=0.7),
 }
 
 TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig))
 HPARAM_FIELDS = tuple(f.name for f in dataclasses.fields(HParams))
 
 
-def resolve(overrides: dict[str, Any]) -> tuple[TrainConfig, HParams]:
-    """Build the configs: dataclass defaults, then the algorithm's defaults, then ``overrides``."""
-    algo = overrides.get("algo", TrainConfig.algo)
+def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None) -> tuple[TrainConfig, HParams]:
+    """Build the configs: dataclass defaults < the algorithm's defaults < ``preset`` < ``overrides``."""
+    preset = preset or {}
+    algo = overrides.get("algo") or preset.get("algo") or TrainConfig.algo
     if algo not in ALGOS:
         raise ConfigError(f"unknown --algo {algo!r}; valid: {', '.join(ALGOS)}")
-    merged = {**ALGO_DEFAULTS[algo], **{k: v for k, v in overrides.items() if v is not None}}
+    merged = {**ALGO_DEFAULTS[algo], **preset, **{k: v for k, v in overrides.items() if v is not None}}
     unknown = set(merged) - set(TRAIN_FIELDS) - set(HPARAM_FIELDS)
     if unknown:
         raise ConfigError(f"unknown settings {sorted(unknown)}")

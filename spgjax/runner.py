@@ -24,7 +24,7 @@ from spgjax.cli import build_parser, config_overrides
 from spgjax.config import ConfigError, HParams, TrainConfig, from_dict, resolve, to_dict
 
 METRIC_COLUMNS = ("step", "seed", "test_return", "train_return", "episodes", "critic_loss", "actor_loss", "q_mean",
-                  "fps")
+                  "improved", "fps")
 SEED_AXIS = "seed"
 # Columns that measure wall-clock time: they differ between two runs of the same command.
 TIMING_COLUMNS = ("fps",)
@@ -37,7 +37,8 @@ def _fail(message: str) -> NoReturn:
 
 def replay_bytes(config: TrainConfig, obs_size: int, action_size: int) -> int:
     per_transition = 4 * (2 * obs_size + action_size + 2)
-    return config.seeds * config.replay_capacity * per_transition
+    tree = 4 * 2 * (1 << max(1, (config.replay_capacity - 1).bit_length())) if config.per else 0
+    return config.seeds * (config.replay_capacity * per_transition + tree)
 
 
 def _fmt(value: float) -> str:
@@ -58,13 +59,16 @@ def _write_rows(path: str, rows: list[dict[str, Any]]) -> None:
     os.replace(tmp, path)
 
 
-def _prepare(argv: Sequence[str] | None) -> tuple[TrainConfig, HParams, str, bool, bool]:
+def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]
+             ) -> tuple[TrainConfig, HParams, str, bool, bool]:
     """Parse and check everything before anything is written. Returns (config, hparams, out, resume, quiet)."""
-    args = build_parser().parse_args(argv)
+    args = build_parser(presets).parse_args(argv)
     overrides = config_overrides(args)
+    if args.preset is not None and args.preset not in presets:
+        raise ConfigError(f"unknown --preset {args.preset!r}; valid: {', '.join(sorted(presets)) or 'none'}")
     if args.resume is not None:
-        if overrides or args.out is not None:
-            names = ", ".join("--" + k.replace("_", "-") for k in overrides) or "--out"
+        if overrides or args.out is not None or args.preset is not None:
+            names = ", ".join("--" + k.replace("_", "-") for k in overrides) or "--out / --preset"
             raise ConfigError(f"--resume continues the saved config; drop {names}")
         out = args.resume
         config_path = os.path.join(out, "config.json")
@@ -78,16 +82,16 @@ def _prepare(argv: Sequence[str] | None) -> tuple[TrainConfig, HParams, str, boo
         if not os.path.isdir(os.path.join(out, "checkpoints")):
             raise ConfigError(f"--resume {out!r} holds no checkpoints/ folder")
         return config, hparams, out, True, args.quiet
-    config, hparams = resolve(overrides)
+    config, hparams = resolve(overrides, presets.get(args.preset) if args.preset else None)
     out = args.out or os.path.join("results", f"{config.algo}-{config.env}-{time.strftime('%Y%m%d-%H%M%S')}")
     if os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
         raise ConfigError(f"--out {out!r} already exists and is not empty; choose a new folder, or --resume it")
     return config, hparams, out, False, args.quiet
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] | None = None) -> int:
     try:
-        config, hparams, out, resuming, quiet = _prepare(argv)
+        config, hparams, out, resuming, quiet = _prepare(argv, presets or {})
     except ConfigError as err:
         _fail(str(err))
     try:
@@ -161,7 +165,8 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
             rows.append({"step": step, "seed": seed, "test_return": _fmt(metrics.test_return[i]),
                          "train_return": _fmt(metrics.train_return[i]), "episodes": int(metrics.episodes[i]),
                          "critic_loss": _fmt(metrics.critic_loss[i]), "actor_loss": _fmt(metrics.actor_loss[i]),
-                         "q_mean": _fmt(metrics.q_mean[i]), "fps": f"{fps:.1f}"})
+                         "q_mean": _fmt(metrics.q_mean[i]), "improved": _fmt(metrics.improved[i]),
+                         "fps": f"{fps:.1f}"})
         _write_rows(metrics_path, rows)
         done = index + 1
         if config.checkpoint_every and step % config.checkpoint_every == 0 and done < config.num_chunks:

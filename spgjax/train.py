@@ -23,6 +23,7 @@ from spgjax.config import HParams, TrainConfig
 from spgjax.envs import VecEnv, VecEnvState, make_env
 from spgjax.ops import any_across
 from spgjax.networks import Networks, make_networks
+from spgjax.per import prioritised_replay
 from spgjax.replay import ReplayBuffer, ReplayState, Transition, uniform_replay
 
 
@@ -46,6 +47,7 @@ class ChunkMetrics(NamedTuple):
     critic_loss: jax.Array
     actor_loss: jax.Array  # mean over the updates where the actor was updated
     q_mean: jax.Array
+    improved: jax.Array  # SPG: mean fraction of rows whose search improved on mu(s) (nan for DDPG/TD3)
 
 
 class EvalResult(NamedTuple):
@@ -85,9 +87,13 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
     env = env if env is not None else make_env(config.env, config.backend, config.episode_length)
     networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
                              config.critic_action_layer, config.num_critics)
-    spec = make_spec(config.algo, networks, config.policy_delay)
+    spec = make_spec(config, networks)
     update = make_update(spec, networks, seed_axis)
-    replay = uniform_replay(config.replay_capacity, config.batch_size)
+    if config.per:
+        replay = prioritised_replay(config.replay_capacity, config.batch_size, config.per_alpha,
+                                    config.per_beta_start, config.per_beta_steps)
+    else:
+        replay = uniform_replay(config.replay_capacity, config.batch_size)
     n_envs, action_size = config.num_envs, env.action_size
 
     def init(key: jax.Array, hparams: HParams) -> TrainState:
@@ -136,7 +142,7 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         def no_train(args):
             agent, replay_state = args
             zero = jnp.float32(0.0)
-            return agent, replay_state, UpdateMetrics(zero, zero, zero, zero)
+            return agent, replay_state, UpdateMetrics(zero, zero, zero, zero, zero)
 
         # No updates during warm-up; the first updates run once warmup_steps transitions are stored.
         trained = env_steps >= config.warmup_steps
@@ -178,8 +184,11 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
             train_return=jnp.where(episodes > 0, jnp.sum(out["ended_return"]) / jnp.maximum(episodes, 1), jnp.nan),
             episodes=episodes,
             critic_loss=jnp.sum(m.critic_loss * out["trained"]) / n_trained,
-            actor_loss=jnp.sum(m.actor_loss * m.actor_updated) / n_actor,
-            q_mean=jnp.sum(m.q_mean * out["trained"]) / n_trained)
+            # Per-iteration metrics are means over its updates; skipped actor updates contribute 0 to the
+            # sums, so these are means over the actor updates that ran.
+            actor_loss=jnp.sum(m.actor_loss) / n_actor,
+            q_mean=jnp.sum(m.q_mean * out["trained"]) / n_trained,
+            improved=jnp.sum(m.improved) / n_actor)
         return state, metrics
 
     def final_eval(state: TrainState) -> EvalResult:

@@ -1,4 +1,4 @@
-"""DDPG and TD3 learn Q within 0.1 of its analytic value on probe environments."""
+"""DDPG, TD3, SPG, SPG+TD3 and SPGR+TD3 learn Q within 0.1 of its analytic value on probe environments."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ import pytest
 from helpers import q1, train_probe
 from spgjax import probes
 
-ALGOS = ["ddpg", "td3"]
+ALGOS = ["ddpg", "td3", "spg", "spg-td3", "spgr-td3"]
 GRID = np.linspace(-1.0, 1.0, 9)[:, None]
 
 
@@ -60,3 +60,15 @@ def test_termination_is_not_bootstrapped(algo):
     trainer, state, *_ = train_probe(probes.Countdown(), algo, gamma=gamma)
     obs = np.array([[0.0], [0.25], [0.5], [0.75]])
     _check(trainer, state, obs, np.zeros((4, 1)), probes.Countdown.q(obs, None, gamma))
+
+
+@pytest.mark.parametrize("probe", [probes.TwoStep, probes.ActionReward])
+def test_prioritised_spg_learns(probe):
+    gamma = 0.7
+    trainer, state, *_ = train_probe(probe(), "spg", per=True, gamma=gamma)
+    if probe is probes.TwoStep:
+        obs = np.array([[0.0], [1.0]])
+        _check(trainer, state, obs, np.zeros((2, 1)), [gamma, 1.0])
+    else:
+        actions = np.linspace(-0.5, 1.0, 7)[:, None]
+        _check(trainer, state, np.zeros((7, 1)), actions, probes.ActionReward.q(None, actions, None))

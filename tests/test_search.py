@@ -1,0 +1,154 @@
+"""The SPG search (thesis Alg. 4): against plain numpy, monotone, bounded, converging, right mask."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from helpers import probe_config
+from spgjax.agents import spg_actor_loss
+from spgjax.networks import make_networks
+from spgjax.replay import Transition
+from spgjax.search import linear_schedule, search_rounds, spg_search
+
+A = 3
+W = np.random.default_rng(0).normal(size=(4, A)).astype(np.float32)
+
+
+def centre(obs):
+    return 0.9 * np.tanh(obs @ W)
+
+
+def q_np(obs, a):
+    return -np.sum((a - centre(obs)) ** 2, axis=-1)
+
+
+def q_jax(obs):
+    c = 0.9 * jnp.tanh(obs @ W)
+    return lambda a: -jnp.sum((a - c) ** 2, axis=-1)
+
+
+def numpy_sequential(obs, mu, stored, noise, sigma2):
+    """Alg. 4 line by line, with candidates clipped before scoring."""
+    best = mu.copy()
+    if q_np(obs, stored) > q_np(obs, best):
+        best = stored.copy()
+    for eps in noise:
+        cand = np.clip(best + np.sqrt(sigma2) * eps, -1.0, 1.0)
+        if q_np(obs, cand) > q_np(obs, best):
+            best = cand
+    return best, q_np(obs, best) > q_np(obs, mu)
+
+
+def _batch(key, batch=64, m=8):
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    obs = jax.random.normal(k1, (batch, 4))
+    mu = jax.random.uniform(k2, (batch, A), minval=-1, maxval=1)
+    stored = jax.random.uniform(k3, (batch, A), minval=-1, maxval=1)
+    noise = jax.random.normal(k4, (batch, m, A))
+    return obs, mu, stored, noise
+
+
+def _search(obs, mu, stored, noise, sigma2, rounds):
+    return jax.vmap(lambda o, m, s, n: spg_search(q_jax(o), m, s, n, jnp.float32(sigma2), rounds))(obs, mu, stored, noise)
+
+
+def test_sequential_equals_numpy_loop():
+    obs, mu, stored, noise = _batch(jax.random.key(0))
+    result = _search(obs, mu, stored, noise, 0.3, rounds=8)
+    for i in range(obs.shape[0]):
+        best, improved = numpy_sequential(*(np.asarray(x[i]) for x in (obs, mu, stored, noise)), 0.3)
+        np.testing.assert_allclose(result.action[i], best, atol=1e-6)
+        assert bool(result.improved[i]) == bool(improved)
+
+
+@pytest.mark.parametrize("rounds", [8, 1, 2, 4])
+def test_never_worse_than_start_and_inside_bounds(rounds):
+    obs, mu, stored, noise = _batch(jax.random.key(1))
+    result = _search(obs, mu, stored, 4.0 * noise, 1.0, rounds)  # large steps: most candidates hit the bounds
+    q_start = jax.vmap(lambda o, a: q_jax(o)(a))(obs, mu)
+    q_best = jax.vmap(lambda o, a: q_jax(o)(a))(obs, result.action)
+    assert np.all(np.asarray(q_best) >= np.asarray(q_start))
+    assert np.all(np.abs(np.asarray(result.action)) <= 1.0)
+    # The improved mask is exactly Q(s, a*) > Q(s, mu(s)), and rows not improved keep a* = mu(s).
+    np.testing.assert_array_equal(result.improved, np.asarray(q_best) > np.asarray(q_start))
+    not_improved = ~np.asarray(result.improved)
+    np.testing.assert_array_equal(np.asarray(result.action)[not_improved], np.asarray(mu)[not_improved])
+
+
+def test_stored_action_taken_when_better():
+    obs = jnp.zeros((4,))
+    c = centre(np.zeros(4))
+    mu, stored = jnp.asarray(c + 0.5).clip(-1, 1), jnp.asarray(c)
+    result = spg_search(q_jax(obs), mu, stored, jnp.zeros((2, A)), jnp.float32(0.1), 2)
+    np.testing.assert_allclose(result.action, stored)  # zero noise: only the stored action could improve
+    assert bool(result.improved)
+
+
+@pytest.mark.parametrize("mode_rounds, sigma2", [("sequential", 0.05), ("parallel", 0.5)])
+def test_approaches_known_maximiser_as_m_grows(mode_rounds, sigma2):
+    # Parallel candidates all sit around the start, so they need a wider spread to reach the maximiser.
+    obs, mu, stored, _ = _batch(jax.random.key(2), batch=256)
+    stored = mu  # no help from the buffer
+    errors = []
+    for m in (1, 4, 16, 64):
+        noise = jax.random.normal(jax.random.key(m), (256, m, A))
+        rounds = search_rounds(mode_rounds, m, 1)
+        result = _search(obs, mu, stored, noise, sigma2, rounds)
+        errors.append(float(np.mean(np.linalg.norm(np.asarray(result.action) - centre(np.asarray(obs)), axis=-1))))
+    assert all(b < a for a, b in zip(errors, errors[1:])), errors
+    assert errors[-1] < 0.5 * errors[0], errors
+
+
+def test_search_rounds_modes():
+    assert search_rounds("sequential", 16, 4) == 16
+    assert search_rounds("parallel", 16, 4) == 1
+    assert search_rounds("chunked", 16, 4) == 4
+    with pytest.raises(ValueError):
+        search_rounds("chunked", 10, 4)
+
+
+def test_sigma2_linear_schedule():
+    values = [float(linear_schedule(1.0, 0.01, 100.0, t)) for t in (0, 50, 100, 1000)]
+    np.testing.assert_allclose(values, [1.0, 0.505, 0.01, 0.01], rtol=1e-6)
+
+
+def _spgr_setup(normalizer="q_astar"):
+    config, hparams = probe_config("spgr-td3")
+    networks = make_networks(2, A, (16,), (16,), 0, 2)
+    actor = networks.actor_init(jax.random.key(0))
+    critic = networks.critic_init(jax.random.key(1))
+    obs = jax.random.normal(jax.random.key(2), (32, 2))
+    batch = Transition(obs=obs, action=jax.random.uniform(jax.random.key(3), (32, A), minval=-1, maxval=1),
+                       reward=jnp.zeros(32), next_obs=obs, terminated=jnp.zeros(32))
+    hp = jax.tree.map(jnp.float32, hparams)
+    return networks, actor, critic, batch, hp
+
+
+def test_spgr_lambda_is_fresh_and_has_no_gradient():
+    networks, actor, critic, batch, hp = _spgr_setup()
+    loss_fn = spg_actor_loss(networks, 8, 8, regularised=True)
+    key = jax.random.key(5)
+    first, _ = loss_fn(actor, critic, critic, batch, hp, jnp.int32(0), key)
+    # The same inputs give the same loss however many times it is evaluated: no state carries lambda over.
+    for _ in range(3):
+        again, _ = loss_fn(actor, critic, critic, batch, hp, jnp.int32(0), key)
+        assert float(again) == float(first)
+    # The gradient equals that of the loss with lambda and a* frozen as constants.
+    policy = networks.actor_apply(actor, batch.obs)
+    q_astar_net = spg_actor_loss(networks, 8, 8)  # plain SPG regression: same a* for the same key
+    reg, _ = q_astar_net(actor, critic, critic, batch, hp, jnp.int32(0), key)
+    lam_times_q = float(reg) - float(first)  # = lambda * mean Q1(s, mu(s))
+    q1_mean = float(jnp.mean(networks.critic_apply(critic, batch.obs, policy)[0]))
+    lam = lam_times_q / q1_mean
+
+    def frozen(actor_params):
+        p = networks.actor_apply(actor_params, batch.obs)
+        return -lam * jnp.mean(networks.critic_apply(critic, batch.obs, p)[0])
+
+    g_full = jax.grad(lambda a: loss_fn(a, critic, critic, batch, hp, jnp.int32(0), key)[0])(actor)
+    g_reg = jax.grad(lambda a: q_astar_net(a, critic, critic, batch, hp, jnp.int32(0), key)[0])(actor)
+    g_frozen = jax.grad(frozen)(actor)
+    jax.tree.map(lambda f, r, z: np.testing.assert_allclose(f, r + z, rtol=1e-3, atol=1e-6), g_full, g_reg, g_frozen)
+    # lambda follows eq. 7.2: alpha / mean |Q1(s, a*)|, here alpha = 2.5.
+    assert lam > 0 and np.isfinite(lam)
