@@ -45,6 +45,16 @@ def main() -> None:
         for r in data["results"]:
             out.append(f"| {r['env']} | {r['backend']} | {r['num_envs']} | {r['steps_per_s']:.0f} | {r['compile_s']:.1f} |")
         out.append("")
+    out += ["## Prioritised replay", "",
+            "`benchmarks/per_benchmark.py`: one sample (batch 256) plus one priority update, per step of a jitted "
+            "lax.scan carrying the buffer state (as in training), halfcheetah-sized transitions; spgjax's sum tree "
+            "against Flashbax's prioritised flat buffer.", ""]
+    for data in _load("*per*.json"):
+        out += [_meta_line(data) + f" Flashbax {data['meta'].get('flashbax', '-')}.", "",
+                "| buffer size | spgjax ms | flashbax ms |", "|---|---|---|"]
+        for r in data["results"]:
+            out.append(f"| {r['size']} | {r['spgjax_ms']:.3f} | {r.get('flashbax_ms', float('nan')):.3f} |")
+        out.append("")
     gpu = [d for d in _load("*.json") if d["meta"]["platform"] == "gpu"]
     if not gpu:
         out += ["## GPU", "", "No GPU figures yet: no device machine could be had in the session that wrote these "

@@ -65,7 +65,7 @@ class HParams:
 class TrainConfig:
     """Static settings of one run (changing one recompiles)."""
 
-    algo: Literal["ddpg", "td3", "spg", "spg-td3", "spgr-td3"] = "td3"
+    algo: Literal["ddpg", "td3", "spg", "spg-td3", "spgr-td3"] = "spg"
     """Algorithm: ddpg (thesis Alg. 3), td3 (3.1.5), spg (SPG-OffGE, Alg. 4-5), spg-td3 (7.3.2), spgr-td3 (eq. 7.1-7.2)."""
     env: str = "halfcheetah"
     """Brax environment name."""

@@ -1,7 +1,11 @@
 """Prioritised replay (Schaul et al. 2015; thesis chapter 4, eq. 4.4 and 4.5) behind the ReplayBuffer interface.
 
-A flat sum tree of p_i^alpha lives in the buffer state: leaves at [P, 2P) for P = the next power of two
-above the capacity, node k holds the sum of nodes 2k and 2k + 1, the root is node 1. Everything is a pure
+A sum tree of p_i^alpha lives in the buffer state, one array per level: level 0 is the root, level d the
+P leaves (P = the next power of two at or above the capacity), and node j of level l holds the sum of nodes
+2j and 2j + 1 of level l + 1. (One array per level rather than one flat array: each update then writes a
+level while reading only the level below, which XLA can do in place; writing and reading one flat array made
+it copy the whole tree at every level: 5.6 ms against 1.9 ms per sample + update at 100k slots, measured
+on the 2-core CPU.) Everything is a pure
 function of arrays, so it runs under jit and under vmap over seeds like the uniform buffer.
 
 * Sampling is stratified and O(batch log N): the total mass is cut into ``batch`` equal segments and one
@@ -29,7 +33,7 @@ from spgjax.search import linear_schedule
 
 @struct.dataclass
 class PrioritisedState(ReplayState):
-    tree: jax.Array  # float32 [2P]: sums of p^alpha; leaves at [P, P + capacity)
+    tree: tuple  # float32 arrays of sizes 1, 2, 4, ..., P: sums of p^alpha; leaves in tree[-1][:capacity]
     max_priority: jax.Array  # float32: the largest p seen (new items get it)
     num_updates: jax.Array  # int32: priority updates so far (drives the beta schedule)
 
@@ -38,27 +42,30 @@ def _tree_size(capacity: int) -> int:
     return 1 << max(1, (capacity - 1).bit_length())
 
 
-def _set_leaves(tree: jax.Array, slots: jax.Array, values: jax.Array, leaf_base: int) -> jax.Array:
-    nodes = slots + leaf_base
+def _set_leaves(tree: tuple, slots: jax.Array, values: jax.Array) -> tuple:
+    """Write leaf values at ``slots`` and recompute their ancestors from their children, level by level."""
+    levels = list(tree)
     # Duplicates: reset, then keep the largest value written to each slot (deterministic).
-    tree = tree.at[nodes].set(0.0).at[nodes].max(values)
-    depth = leaf_base.bit_length() - 1
-    for _ in range(depth):  # static: log2(P) levels
+    levels[-1] = levels[-1].at[slots].set(0.0).at[slots].max(values)
+    nodes = slots
+    for level in range(len(levels) - 2, -1, -1):  # static: log2(P) levels
         nodes = nodes // 2
-        tree = tree.at[nodes].set(tree[2 * nodes] + tree[2 * nodes + 1])
-    return tree
+        below = levels[level + 1]
+        levels[level] = levels[level].at[nodes].set(below[2 * nodes] + below[2 * nodes + 1])
+    return tuple(levels)
 
 
 def prioritised_replay(capacity: int, batch_size: int, alpha: float = 0.6, beta_start: float = 0.4,
                        beta_steps: float = 2_000_000, eps: float = 1e-6) -> ReplayBuffer:
     """A prioritised ring buffer: same four functions as ``uniform_replay``, with priorities."""
-    leaf_base = _tree_size(capacity)
-    depth = leaf_base.bit_length() - 1
+    leaves = _tree_size(capacity)
+    depth = leaves.bit_length() - 1
 
     def init(example: Transition) -> PrioritisedState:
         data = jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example)
         return PrioritisedState(data=data, insert_pos=jnp.int32(0), size=jnp.int32(0),
-                                tree=jnp.zeros((2 * leaf_base,), jnp.float32), max_priority=jnp.float32(1.0),
+                                tree=tuple(jnp.zeros((1 << level,), jnp.float32) for level in range(depth + 1)),
+                                max_priority=jnp.float32(1.0),
                                 num_updates=jnp.int32(0))
 
     def add(state: PrioritisedState, batch: Transition) -> PrioritisedState:
@@ -66,21 +73,19 @@ def prioritised_replay(capacity: int, batch_size: int, alpha: float = 0.6, beta_
         slots = (state.insert_pos + jnp.arange(n, dtype=jnp.int32)) % capacity
         state = ring_add(state, batch, capacity)
         values = jnp.full((n,), state.max_priority ** alpha, jnp.float32)
-        return state.replace(tree=_set_leaves(state.tree, slots, values, leaf_base))
+        return state.replace(tree=_set_leaves(state.tree, slots, values))
 
     def sample(state: PrioritisedState, key: jax.Array) -> tuple[Transition, SampleInfo]:
-        total = state.tree[1]
-        points = (jnp.arange(batch_size) + jax.random.uniform(key, (batch_size,))) * (total / batch_size)
-
-        def descend(_, carry):
-            node, u = carry
-            left, right = state.tree[2 * node], state.tree[2 * node + 1]
+        total = state.tree[0][0]
+        u = (jnp.arange(batch_size) + jax.random.uniform(key, (batch_size,))) * (total / batch_size)
+        nodes = jnp.zeros((batch_size,), jnp.int32)
+        for level in range(1, depth + 1):  # static: log2(P) levels
+            left, right = state.tree[level][2 * nodes], state.tree[level][2 * nodes + 1]
             go_left = (left > 0) & ((u < left) | (right <= 0))
-            return jnp.where(go_left, 2 * node, 2 * node + 1), jnp.where(go_left, u, u - left)
-
-        nodes, _ = jax.lax.fori_loop(0, depth, descend, (jnp.ones((batch_size,), jnp.int32), points))
-        indices = (nodes - leaf_base).astype(jnp.int32)
-        probs = state.tree[nodes] / jnp.maximum(total, 1e-30)
+            u = jnp.where(go_left, u, u - left)
+            nodes = jnp.where(go_left, 2 * nodes, 2 * nodes + 1)
+        indices = nodes
+        probs = state.tree[-1][indices] / jnp.maximum(total, 1e-30)
         beta = linear_schedule(jnp.float32(beta_start), jnp.float32(1.0), jnp.float32(beta_steps),
                                state.num_updates.astype(jnp.float32))
         weights = (state.size.astype(jnp.float32) * jnp.maximum(probs, 1e-30)) ** (-beta)
@@ -90,7 +95,7 @@ def prioritised_replay(capacity: int, batch_size: int, alpha: float = 0.6, beta_
 
     def update(state: PrioritisedState, indices: jax.Array, td_errors: jax.Array) -> PrioritisedState:
         priorities = jnp.abs(td_errors).astype(jnp.float32) + eps  # p_i = |delta_i| + eps
-        tree = _set_leaves(state.tree, indices, priorities ** alpha, leaf_base)
+        tree = _set_leaves(state.tree, indices, priorities ** alpha)
         return state.replace(tree=tree, max_priority=jnp.maximum(state.max_priority, jnp.max(priorities)),
                              num_updates=state.num_updates + 1)
 

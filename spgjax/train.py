@@ -45,7 +45,7 @@ class ChunkMetrics(NamedTuple):
     train_return: jax.Array  # mean return of the training episodes that ended in this chunk (nan if none)
     episodes: jax.Array  # training episodes ended in this chunk
     critic_loss: jax.Array
-    actor_loss: jax.Array  # mean over the updates where the actor was updated
+    actor_loss: jax.Array  # mean over the updates where the actor was updated (nan if none)
     q_mean: jax.Array
     improved: jax.Array  # SPG: mean fraction of rows whose search improved on mu(s) (nan for DDPG/TD3)
 
@@ -186,9 +186,9 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
             critic_loss=jnp.sum(m.critic_loss * out["trained"]) / n_trained,
             # Per-iteration metrics are means over its updates; skipped actor updates contribute 0 to the
             # sums, so these are means over the actor updates that ran.
-            actor_loss=jnp.sum(m.actor_loss) / n_actor,
+            actor_loss=jnp.where(n_actor >= 1, jnp.sum(m.actor_loss) / n_actor, jnp.nan),
             q_mean=jnp.sum(m.q_mean * out["trained"]) / n_trained,
-            improved=jnp.sum(m.improved) / n_actor)
+            improved=jnp.where(n_actor >= 1, jnp.sum(m.improved) / n_actor, jnp.nan))
         return state, metrics
 
     def final_eval(state: TrainState) -> EvalResult:

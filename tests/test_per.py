@@ -59,7 +59,7 @@ def test_beta_schedule_reaches_one():
     for _ in range(20):
         state = buf.update(state, jnp.array([0]), jnp.array([1.0]))
     _, info = buf.sample(state, jax.random.key(0))
-    leaves = np.asarray(state.tree[16:26])
+    leaves = np.asarray(state.tree[-1][:10])
     probs = leaves / leaves.sum()
     w = (10 * probs[np.asarray(info.indices)]) ** -1.0
     np.testing.assert_allclose(info.weights, w / w.max(), rtol=1e-4)
@@ -68,16 +68,16 @@ def test_beta_schedule_reaches_one():
 def test_duplicate_indices_in_one_update():
     buf, state, _ = _filled()
     state = buf.update(state, jnp.array([3, 3, 3, 5]), jnp.array([0.5, 2.0, 1.0, 0.0]))
-    leaves = np.asarray(state.tree[16:32])
+    leaves = np.asarray(state.tree[-1])
     np.testing.assert_allclose(leaves[3], (2.0 + 1e-6) ** 0.6, rtol=1e-6)  # the largest of the duplicates
     np.testing.assert_allclose(leaves[5], (1e-6) ** 0.6, rtol=1e-4)
-    np.testing.assert_allclose(float(state.tree[1]), leaves.sum(), rtol=1e-6)
+    np.testing.assert_allclose(float(state.tree[0][0]), leaves.sum(), rtol=1e-6)
 
 
 def test_zero_priority_never_sampled():
     buf, state, _ = _filled(capacity=1000, n=7, batch_size=256)
     # Unfilled slots (priority 0) and a filled slot forced to priority 0.
-    state = state.replace(tree=_set_leaves(state.tree, jnp.array([2, 6]), jnp.zeros(2), 1024))
+    state = state.replace(tree=_set_leaves(state.tree, jnp.array([2, 6]), jnp.zeros(2)))
     for i in range(50):
         _, info = buf.sample(state, jax.random.key(i))
         idx = np.asarray(info.indices)
@@ -90,15 +90,16 @@ def test_tree_stays_consistent_after_many_updates():
     rng = np.random.default_rng(0)
     for _ in range(200):
         state = update(state, jnp.asarray(rng.integers(0, 100, 32)), jnp.asarray(rng.exponential(size=32)))
-    tree = np.asarray(state.tree, np.float64)
-    for node in range(1, 128):
-        np.testing.assert_allclose(tree[node], tree[2 * node] + tree[2 * node + 1], rtol=1e-5)
+    for level in range(len(state.tree) - 1):
+        above = np.asarray(state.tree[level], np.float64)
+        below = np.asarray(state.tree[level + 1], np.float64)
+        np.testing.assert_allclose(above, below[0::2] + below[1::2], rtol=1e-5)
 
 
 def test_new_items_get_max_priority_and_wraparound():
     buf, state, td = _filled(capacity=16, n=10)
     state = buf.add(state, _batch(8, offset=100))  # slots 10..15, then 0, 1
-    leaves = np.asarray(state.tree[16:32])
+    leaves = np.asarray(state.tree[-1])
     np.testing.assert_allclose(leaves[[10, 11, 12, 13, 14, 15, 0, 1]], (td.max() + 1e-6) ** 0.6, rtol=1e-5)
     np.testing.assert_array_equal(np.asarray(state.data.reward)[[0, 1, 2]], [106, 107, 2])
 

@@ -54,8 +54,9 @@ def test_vmap_over_seeds_equals_each_seed_alone(seed_axis):
                            state.agent.actor_params["params"]["Dense_0"]["kernel"][1])
 
 
-def test_deterministic():
-    trainer, config, hparams = _setup("ddpg")
+@pytest.mark.parametrize("algo, extra", [("ddpg", {}), ("spg", {"per": True})])
+def test_deterministic(algo, extra):
+    trainer, config, hparams = _setup(algo, **extra)
     a, ma = _run_single(trainer, config, hparams, 0)
     b, mb = _run_single(trainer, config, hparams, 0)
     jax.tree.map(lambda x, y: np.testing.assert_array_equal(x, y), a.agent, b.agent)
@@ -78,8 +79,9 @@ def test_chunk_compiles_once():
     assert len(traces) == 1
 
 
-def test_no_key_reuse():
-    trainer, config, hparams = _setup(steps=400)
+@pytest.mark.parametrize("algo, extra", [("td3", {}), ("spgr-td3", {"per": True, "search": "chunked"})])
+def test_no_key_reuse(algo, extra):
+    trainer, config, hparams = _setup(algo, steps=400, **extra)
     with jax.debug_key_reuse(True):
         state = jax.jit(trainer.init)(jax.random.key(0), hparams)
         state, _ = jax.jit(trainer.chunk)(state)
