@@ -8,15 +8,15 @@ This is the measurement behind `--backend auto`. Writes raw JSON and prints a ta
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import jax  # noqa: E402
+from common import run_meta, write_results  # noqa: E402
 
 from spgjax.envs import make_env  # noqa: E402
 
@@ -56,9 +56,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    device = jax.devices()[0]
-    meta = dict(device=device.device_kind, platform=device.platform, jax=jax.__version__,
-                date=datetime.date.today().isoformat(), cpu_count=os.cpu_count(), command="python " + " ".join(sys.argv))
+    meta = run_meta()
     results = []
     for name in args.envs:
         for backend in args.backends:
@@ -67,10 +65,7 @@ def main() -> None:
                 results.append(r)
                 print(f"{name:18s} {backend:12s} n={n:5d}: {r['steps_per_s']:12.0f} steps/s "
                       f"(compile {r['compile_s']:.1f}s)", flush=True)
-    if args.out:
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump(dict(meta=meta, results=results), f, indent=2)
+    write_results(args.out, meta, results)
     print(f"\n{meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['date']}")
     print("| env | backend | num_envs | steps/s |")
     print("|---|---|---|---|")

@@ -12,15 +12,15 @@ Timed as training uses it: a jitted lax.scan of `--steps` sample + update steps 
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import jax  # noqa: E402
+from common import run_meta, write_results  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from spgjax.per import prioritised_replay  # noqa: E402
@@ -99,9 +99,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=50, help="sample + update steps per timed call")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
-    device = jax.devices()[0]
-    meta = dict(device=device.device_kind, platform=device.platform, jax=jax.__version__,
-                date=datetime.date.today().isoformat(), cpu_count=os.cpu_count(), command="python " + " ".join(sys.argv))
+    meta = run_meta()
     try:
         import importlib.metadata
 
@@ -114,13 +112,10 @@ def main() -> None:
     for size in args.sizes:
         row = dict(size=size, batch=BATCH, spgjax_ms=1e3 * time_spgjax(size, args.repeats, args.steps))
         if flashbax is not None:
-            row["flashbax_ms"] = 1e3 * time_flashbax(size, args.repeats, args.steps, "gpu" if device.platform == "gpu" else "cpu")
+            row["flashbax_ms"] = 1e3 * time_flashbax(size, args.repeats, args.steps, "gpu" if meta["platform"] == "gpu" else "cpu")
         results.append(row)
         print(row, flush=True)
-    if args.out:
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump(dict(meta=meta, results=results), f, indent=2)
+    write_results(args.out, meta, results)
     print(f"\n{meta['device']} ({meta['platform']}), jax {meta['jax']}, flashbax {meta.get('flashbax', '-')}, {meta['date']}")
     print("| buffer size | spgjax sample+update ms | flashbax sample+update ms |")
     print("|---|---|---|")

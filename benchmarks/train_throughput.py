@@ -11,16 +11,15 @@ chunk is not timed. Writes raw JSON and prints a table with the device, jax vers
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
-import platform
 import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import jax  # noqa: E402
+from common import run_meta, write_results  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from spgjax import make_train, resolve  # noqa: E402
@@ -62,10 +61,7 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=5000)
     parser.add_argument("--out", default=None, help="JSON file to write")
     args = parser.parse_args()
-    device = jax.devices()[0]
-    meta = dict(device=device.device_kind, platform=device.platform, jax=jax.__version__,
-                date=datetime.date.today().isoformat(), host=platform.processor() or platform.machine(),
-                cpu_count=os.cpu_count(), command="python " + " ".join(sys.argv))
+    meta = run_meta()
     results = []
     for algo in args.algos:
         for seeds in args.seeds:
@@ -73,10 +69,7 @@ def main() -> None:
             results.append(r)
             print(f"{algo:5s} seeds {seeds:4d}: {r['steps_per_s_total']:10.0f} steps/s total, "
                   f"{r['steps_per_s_per_seed']:8.0f} per seed (compile {r['compile_s']:.1f}s)", flush=True)
-    if args.out:
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out, "w") as f:
-            json.dump(dict(meta=meta, results=results), f, indent=2)
+    write_results(args.out, meta, results)
     print(f"\n{meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['date']}: {args.env}, "
           f"num_envs {args.num_envs}, eval every {args.eval_every}")
     print("| algo | seeds | steps/s total | steps/s per seed | compile s |")

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.replay import ReplayBuffer, ReplayState, SampleInfo, Transition, ring_add
+from spgjax.replay import ReplayBuffer, ReplayState, SampleInfo, Transition, empty_storage, ring_add
 from spgjax.search import linear_schedule
 
 
@@ -62,8 +62,7 @@ def prioritised_replay(capacity: int, batch_size: int, alpha: float = 0.6, beta_
     depth = leaves.bit_length() - 1
 
     def init(example: Transition) -> PrioritisedState:
-        data = jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example)
-        return PrioritisedState(data=data, insert_pos=jnp.int32(0), size=jnp.int32(0),
+        return PrioritisedState(data=empty_storage(example, capacity), insert_pos=jnp.int32(0), size=jnp.int32(0),
                                 tree=tuple(jnp.zeros((1 << level,), jnp.float32) for level in range(depth + 1)),
                                 max_priority=jnp.float32(1.0),
                                 num_updates=jnp.int32(0))

@@ -63,12 +63,16 @@ def ring_add(state: ReplayState, batch: Transition, capacity: int) -> ReplayStat
                          size=jnp.minimum(state.size + n, capacity))
 
 
+def empty_storage(example: Transition, capacity: int) -> Transition:
+    """``capacity`` zeroed slots shaped like one ``example`` transition."""
+    return jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example)
+
+
 def uniform_replay(capacity: int, batch_size: int) -> ReplayBuffer:
     """A ring buffer with uniform sampling over the filled slots, O(batch) per sample."""
 
     def init(example: Transition) -> ReplayState:
-        data = jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example)
-        return ReplayState(data=data, insert_pos=jnp.int32(0), size=jnp.int32(0))
+        return ReplayState(data=empty_storage(example, capacity), insert_pos=jnp.int32(0), size=jnp.int32(0))
 
     def add(state: ReplayState, batch: Transition) -> ReplayState:
         return ring_add(state, batch, capacity)
