@@ -33,6 +33,19 @@ class ConfigError(ValueError):
     """A setting that cannot be run. The message is one line naming the value and the valid ones."""
 
 
+def resolve_backend(env: str, backend: str) -> str:
+    """The brax backend for ``env``: ``auto`` is spring, the fastest measured on CPU (benchmarks/RESULTS.md),
+    or generalized where brax has only that (swimmer)."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    if backend == "auto":
+        return "generalized" if env in ONLY_GENERALIZED else "spring"
+    if env in ONLY_GENERALIZED and backend != "generalized":
+        raise ConfigError(f"brax's {env} runs on the generalized backend only, not {backend!r}; "
+                          "valid: auto, generalized")
+    return backend
+
+
 @dataclasses.dataclass(frozen=True)
 class HParams:
     """Traced hyperparameters (vmappable: one compiled program serves any values)."""
@@ -150,9 +163,7 @@ class TrainConfig:
             raise ConfigError(f"unknown --env {self.env!r}; valid: {', '.join(BRAX_ENVS)}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"unknown --backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
-        if self.env in ONLY_GENERALIZED and self.backend not in ("auto", "generalized"):
-            raise ConfigError(f"brax's {self.env} runs on the generalized backend only, not {self.backend!r}; "
-                              "valid: auto, generalized")
+        resolve_backend(self.env, self.backend)
         for name, valid in (("search", SEARCH_MODES), ("search_critic", ("q1", "min")),
                             ("spgr_normalizer", ("q_astar", "q_mu"))):
             if getattr(self, name) not in valid:

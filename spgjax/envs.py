@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.config import BACKENDS, BRAX_ENVS, ONLY_GENERALIZED, ConfigError
+from spgjax.config import BRAX_ENVS, ConfigError, resolve_backend
 from spgjax.ops import any_across
 
 
@@ -157,21 +157,10 @@ class VecEnv:
         return new_state, result
 
 
-def resolve_backend(name: str, backend: str) -> str:
-    """``auto`` is spring, the fastest backend measured on CPU (benchmarks/RESULTS.md), where brax has it."""
-    if backend == "auto":
-        return "generalized" if name in ONLY_GENERALIZED else "spring"
-    if name in ONLY_GENERALIZED and backend != "generalized":
-        raise ConfigError(f"brax's {name} runs on the generalized backend only, not {backend!r}; valid: auto, generalized")
-    return backend
-
-
 def make_env(name: str, backend: str = "auto", episode_length: int = 1000, **kwargs) -> VecEnv:
     """The brax env ``name`` on ``backend``, wrapped for vectorised stepping with a time limit."""
     if name not in BRAX_ENVS:
         raise ConfigError(f"unknown env {name!r}; valid: {', '.join(BRAX_ENVS)}")
-    if backend not in BACKENDS:
-        raise ConfigError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
     backend = resolve_backend(name, backend)
     brax = _quiet_import_brax()
     _patch_brax_fluid()
