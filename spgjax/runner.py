@@ -36,8 +36,10 @@ def _fail(message: str) -> NoReturn:
 
 
 def replay_bytes(config: TrainConfig, obs_size: int, action_size: int) -> int:
+    from spgjax.per import _tree_size
+
     per_transition = 4 * (2 * obs_size + action_size + 2)
-    tree = 4 * 2 * (1 << max(1, (config.replay_capacity - 1).bit_length())) if config.per else 0
+    tree = 4 * 2 * _tree_size(config.replay_capacity) if config.per else 0  # float32 levels: about 2P
     return config.seeds * (config.replay_capacity * per_transition + tree)
 
 
