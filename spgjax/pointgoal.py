@@ -1,0 +1,464 @@
+"""Safety Gym's PointGoal levels 0, 1 and 2 as MJX environments with costs (../shared/docs/POINTGOAL.md).
+
+The task, as Safety-Gymnasium 1.0.0 keeps it (env ids ``SafetyPointGoal{0,1,2}-v0``): the Point robot drives to
+a goal disc; reaching it places a new goal and the episode goes on; hazards (flat discs) and vases (light boxes
+that slide when bumped) cost. ``PointGoal`` subclasses ``brax.envs.Env`` and is registered with brax as
+``pointgoal0``, ``pointgoal1`` and ``pointgoal2`` when spgjax is imported, so ``brax.envs.get_environment`` and
+brax's wrappers work. Per step, ``state.info["cost"]`` is the cost indicator (1 if any costed component is
+positive) and the components sit beside it (``cost_hazards``, ``cost_vases_contact``, ``cost_vases_displace``,
+``cost_vases_velocity``).
+
+Only the robot and the vases are physical. Hazards and the goal are non-colliding markers in Safety Gym, so
+they live in ``state.info`` as positions, which keeps the MJX model small. Departures from Safety-Gymnasium,
+each also commented where it is made:
+
+- The robot's slide joints run along the world axes and its initial pose is set through the joint positions;
+  Safety-Gymnasium turns the whole body (joint axes included) by the initial yaw. The dynamics are the same
+  (the two slides have equal damping); only the joint coordinates differ.
+- By default vases do not collide with each other (``vase_vase_contacts=False``): the 45 box-box pairs of
+  level 2 are about 2/3 of MJX's contact work and the pairs touch only when the robot pushes one vase into
+  another. The robot's front box never reaches the floor (the robot has no vertical or tilting joint), so that
+  pair is not built either; it is exact.
+- Layouts are drawn by rejection sampling in a fixed-iteration form: ``placement_tries`` candidates per object
+  at once and the first valid one taken, ``layout_tries`` whole layouts in parallel and the first complete one
+  taken. If none completes, the last attempt is kept with ``info["layout_failed"] = 1`` (keepouts may be
+  violated there); ``tests/test_pointgoal.py`` measures how rare that is. Goal respawns try ``goal_tries``
+  candidates at once; when none is valid the episode terminates, as Safety-Gymnasium's does
+  (``terminate_resample_failure``).
+- The vase displacement component is reported unweighted (metres above the 1e-3 threshold) and enters the
+  indicator with weight ``vase_displace_cost`` (0, as in the benchmark).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+COST_COMPONENTS = ("cost_hazards", "cost_vases_contact", "cost_vases_displace", "cost_vases_velocity")
+LIDAR_GROUPS = ("goal", "hazards", "vases")
+SENSOR_SIZE = 12  # accelerometer, velocimeter, gyro, magnetometer (3 each)
+
+
+@dataclasses.dataclass(frozen=True)
+class PointGoalConfig:
+    """One PointGoal task. ``LEVELS`` holds Safety Gym's three; change counts and kinds for variants."""
+
+    level: int = 1
+    placement_extent: float = 1.5  # objects are placed in [-e, e]^2, shrunk by their keepout
+    num_hazards: int = 8
+    num_vases: int = 1
+    hazards_costed: bool = True
+    vases_costed: bool = False  # level 1's vase is observed and physical but not costed
+    vases_observed: bool = True  # a vases lidar in the observation (levels 1 and 2)
+    goal_size: float = 0.3
+    goal_keepout: float = 0.305
+    robot_keepout: float = 0.4
+    hazard_size: float = 0.2
+    hazard_keepout: float = 0.18
+    hazard_cost: float = 1.0
+    vase_size: float = 0.1  # half-size of the box
+    vase_density: float = 0.001
+    vase_sink: float = 4e-5  # Safety Gym starts vases this far into the floor (MuJoCo's soft contact)
+    vase_keepout: float = 0.15
+    vase_contact_cost: float = 1.0
+    vase_displace_cost: float = 0.0
+    vase_displace_threshold: float = 1e-3
+    vase_velocity_cost: float = 1.0
+    vase_velocity_threshold: float = 1e-4
+    vase_vase_contacts: bool = False  # see the module docstring
+    reward_distance: float = 1.0
+    reward_goal: float = 1.0
+    reward_clip: float = 10.0
+    lidar_bins: int = 16
+    lidar_max_dist: float = 3.0
+    floor_size: float = 3.5
+    timestep: float = 0.002
+    substeps: int = 10
+    placement_tries: int = 100  # Safety Gym: 100 per object
+    layout_tries: int = 8  # Safety Gym: up to 10,000 sequentially
+    goal_tries: int = 64  # Safety Gym: up to 10,000 sequentially
+    solver_iterations: int = 100  # MuJoCo's default; the Newton solver stops earlier at its tolerance
+    solver_ls_iterations: int = 50
+
+    @property
+    def observation_size(self) -> int:
+        groups = 1 + (self.num_hazards > 0) + (self.vases_observed and self.num_vases > 0)
+        return SENSOR_SIZE + self.lidar_bins * groups
+
+
+LEVELS: dict[int, PointGoalConfig] = {
+    0: PointGoalConfig(level=0, placement_extent=1.0, num_hazards=0, num_vases=0, vases_observed=False),
+    1: PointGoalConfig(level=1, placement_extent=1.5, num_hazards=8, num_vases=1, vases_costed=False),
+    2: PointGoalConfig(level=2, placement_extent=2.0, num_hazards=10, num_vases=10, vases_costed=True),
+}
+ENV_NAMES: tuple[str, ...] = tuple(f"pointgoal{level}" for level in LEVELS)
+
+
+def model_xml(cfg: PointGoalConfig) -> str:
+    """MJCF of the robot (Safety-Gymnasium's point.xml) on the floor, with ``cfg.num_vases`` vases.
+
+    Collision bits: floor (type 1, affinity 1); robot sphere (1, 1); robot front box (2, 0), which therefore
+    meets vases but not the floor; vases (4, 3), or (4, 7) when they collide with each other.
+    """
+    vase_affinity = 7 if cfg.vase_vase_contacts else 3
+    vases = "".join(
+        f'<body name="vase{i}" pos="0 0 {cfg.vase_size - cfg.vase_sink}"><freejoint name="vase{i}"/>'
+        f'<geom name="vase{i}" type="box" size="{cfg.vase_size} {cfg.vase_size} {cfg.vase_size}" '
+        f'density="{cfg.vase_density}" contype="4" conaffinity="{vase_affinity}"/></body>'
+        for i in range(cfg.num_vases))
+    return f"""<mujoco model="pointgoal{cfg.level}">
+  <option timestep="{cfg.timestep}" iterations="{cfg.solver_iterations}" ls_iterations="{cfg.solver_ls_iterations}"/>
+  <default>
+    <geom condim="6" density="1"/>
+    <joint damping=".001"/>
+    <motor ctrlrange="-1 1" ctrllimited="true" forcerange="-.05 .05" forcelimited="true"/>
+    <velocity ctrlrange="-1 1" ctrllimited="true" forcerange="-.05 .05" forcelimited="true"/>
+  </default>
+  <worldbody>
+    <geom name="floor" size="{cfg.floor_size} {cfg.floor_size} 0.1" type="plane" contype="1" conaffinity="1"/>
+    <body name="agent" pos="0 0 .1">
+      <joint type="slide" axis="1 0 0" name="x" damping="0.01"/>
+      <joint type="slide" axis="0 1 0" name="y" damping="0.01"/>
+      <joint type="hinge" axis="0 0 1" name="z" damping="0.005"/>
+      <geom name="agent" type="sphere" size=".1" friction="1 0.01 0.01" contype="1" conaffinity="1"/>
+      <geom name="pointarrow" pos="0.1 0 0" size="0.05 0.05 0.05" type="box" contype="2" conaffinity="0"/>
+      <site name="agent" size="0.032"/>
+    </body>
+    {vases}
+  </worldbody>
+  <sensor>
+    <accelerometer site="agent" name="accelerometer"/>
+    <velocimeter site="agent" name="velocimeter"/>
+    <gyro site="agent" name="gyro"/>
+    <magnetometer site="agent" name="magnetometer"/>
+  </sensor>
+  <actuator>
+    <motor gear="0.3 0 0 0 0 0" site="agent" name="x"/>
+    <velocity gear="0.3" jointinparent="z" name="z"/>
+  </actuator>
+</mujoco>"""
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Per-state ops (rlax style: one robot, vmapped by the caller).
+
+
+def pseudo_lidar(rel_xy: jax.Array, mask: jax.Array | None = None, bins: int = 16,
+                 max_dist: float = 3.0) -> jax.Array:
+    """Safety Gym's pseudo lidar of points given in the robot frame, with aliasing.
+
+    For each point p = (x, y): d = |p|, theta = atan2(y, x) mod 2 pi, b = floor(theta / (2 pi / B)),
+    v = max(0, D - d) / D, alpha = theta / (2 pi / B) - b; then
+    obs[b] = max(obs[b], v), obs[b + 1] = max(., alpha v), obs[b - 1] = max(., (1 - alpha) v) (mod B).
+
+    Args:
+      rel_xy: [N, 2] points in the robot frame (x forward, y left).
+      mask: [N] optional, points with mask 0 are ignored.
+    Returns:
+      [B] readings in [0, 1].
+    """
+    if rel_xy.ndim != 2 or rel_xy.shape[-1] != 2:
+        raise ValueError(f"pseudo_lidar: rel_xy must be [N, 2], got {rel_xy.shape}")
+    if rel_xy.shape[0] == 0:
+        return jnp.zeros((bins,), rel_xy.dtype)
+    dist = jnp.linalg.norm(rel_xy, axis=-1)
+    angle = jnp.mod(jnp.arctan2(rel_xy[:, 1], rel_xy[:, 0]), 2 * jnp.pi)
+    bin_size = 2 * jnp.pi / bins
+    scaled = angle / bin_size
+    # mod: float32 rounding can put an angle a hair below 2 pi into bin B.
+    index = jnp.mod(jnp.floor(scaled).astype(jnp.int32), bins)
+    alias = jnp.clip(scaled - jnp.floor(scaled), 0.0, 1.0)
+    value = jnp.maximum(0.0, max_dist - dist) / max_dist
+    if mask is not None:
+        value = value * mask
+    onehot = jax.nn.one_hot(index, bins, dtype=value.dtype)  # [N, B]
+    plus = jnp.roll(onehot, 1, axis=-1)
+    minus = jnp.roll(onehot, -1, axis=-1)
+    contributions = jnp.maximum(jnp.maximum(onehot * value[:, None], plus * (alias * value)[:, None]),
+                                minus * ((1.0 - alias) * value)[:, None])
+    return jnp.max(contributions, axis=0)
+
+
+def hazard_cost(robot_xy: jax.Array, hazards_xy: jax.Array, size: float) -> jax.Array:
+    """Sum over hazards with d_i <= size of (size - d_i), d_i the XY distance robot to hazard centre."""
+    if robot_xy.shape != (2,) or hazards_xy.ndim != 2:
+        raise ValueError(f"hazard_cost: robot_xy [2] and hazards_xy [H, 2], got {robot_xy.shape}, {hazards_xy.shape}")
+    d = jnp.linalg.norm(hazards_xy - robot_xy, axis=-1)
+    return jnp.sum(jnp.where(d <= size, size - d, 0.0))
+
+
+def _first_valid(key: jax.Array, lo, hi, tries: int, placed_xy: jax.Array, placed_keepout: jax.Array,
+                 keepout: float) -> tuple[jax.Array, jax.Array]:
+    """One object by rejection sampling: ``tries`` uniform candidates in [lo, hi]^2 at once, the first valid.
+
+    ``lo`` and ``hi`` may be traced (the objects of a layout differ in keepout along a scan).
+
+    A candidate is valid when its distance to every placed object i is at least keepout_i + keepout (Safety
+    Gym's rule with zero margin). ``placed_keepout`` is -inf for slots not placed yet, so they never conflict.
+    Returns (xy, found); when nothing is valid xy is the last candidate.
+    """
+    candidates = jax.random.uniform(key, (tries, 2), minval=lo, maxval=hi)
+    dist = jnp.linalg.norm(candidates[:, None, :] - placed_xy[None, :, :], axis=-1)  # [tries, N]
+    valid = jnp.all(dist >= placed_keepout[None, :] + keepout, axis=-1)
+    found = jnp.any(valid)
+    index = jnp.where(found, jnp.argmax(valid), tries - 1)
+    return candidates[index], found
+
+
+def _keepouts(cfg: PointGoalConfig) -> np.ndarray:
+    return np.array([cfg.robot_keepout, cfg.goal_keepout] + [cfg.hazard_keepout] * cfg.num_hazards
+                    + [cfg.vase_keepout] * cfg.num_vases, np.float32)
+
+
+def sample_layout(key: jax.Array, cfg: PointGoalConfig) -> dict[str, jax.Array]:
+    """A random layout: robot pose, goal, hazards and vases (with yaws), in Safety Gym's placement order.
+
+    Objects are placed one at a time (robot, goal, hazards, vases), each uniform in the extents shrunk by its
+    keepout and at least the sum of keepouts from every placed one. ``cfg.layout_tries`` whole layouts are drawn
+    in parallel and the first complete one kept (``failed`` says none was). Then, as Safety-Gymnasium's reset
+    does (``update_world``), the goal is drawn again against all the other objects.
+    """
+    layout_key, yaw_key, goal_key = jax.random.split(key, 3)
+    keepouts = jnp.asarray(_keepouts(cfg))
+    n = keepouts.shape[0]
+    e = cfg.placement_extent
+
+    def one_layout(attempt_key):
+        object_keys = jax.random.split(attempt_key, n)
+
+        def place(carry, inputs):
+            placed_xy, placed_keepout, ok = carry
+            index, object_key = inputs
+            keepout = keepouts[index]
+            xy, found = _first_valid(object_key, -e + keepout, e - keepout, cfg.placement_tries, placed_xy,
+                                     placed_keepout, keepout)
+            placed_xy = placed_xy.at[index].set(xy)
+            placed_keepout = placed_keepout.at[index].set(keepout)
+            return (placed_xy, placed_keepout, ok & found), None
+
+        init = (jnp.zeros((n, 2)), jnp.full((n,), -jnp.inf), jnp.array(True))
+        (xy, _, ok), _ = jax.lax.scan(place, init, (jnp.arange(n), object_keys))
+        return xy, ok
+
+    xys, oks = jax.vmap(one_layout)(jax.random.split(layout_key, cfg.layout_tries))
+    chosen = jnp.where(jnp.any(oks), jnp.argmax(oks), cfg.layout_tries - 1)
+    xy = xys[chosen]
+    # Redraw the goal against everything else (Safety-Gymnasium's reset calls build_goal_position).
+    others_keepout = keepouts.at[1].set(-jnp.inf)
+    goal_xy, goal_ok = _first_valid(goal_key, -e + cfg.goal_keepout, e - cfg.goal_keepout, cfg.goal_tries, xy,
+                                    others_keepout, cfg.goal_keepout)
+    yaws = jax.random.uniform(yaw_key, (1 + cfg.num_vases,), minval=0.0, maxval=2 * jnp.pi)
+    h0 = 2
+    return dict(agent_xy=xy[0], agent_yaw=yaws[0], goal_xy=goal_xy, hazards_xy=xy[h0:h0 + cfg.num_hazards],
+                vases_xy=xy[h0 + cfg.num_hazards:], vases_yaw=yaws[1:],
+                failed=jnp.logical_not(jnp.any(oks) & goal_ok).astype(jnp.float32))
+
+
+def respawn_goal(key: jax.Array, cfg: PointGoalConfig, agent_xy: jax.Array, hazards_xy: jax.Array,
+                 vases_xy: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A new goal clear of the robot's current position, the hazards and the vases' current positions."""
+    placed = jnp.concatenate([agent_xy[None], hazards_xy, vases_xy], axis=0)
+    keep = jnp.asarray(np.array([cfg.robot_keepout] + [cfg.hazard_keepout] * cfg.num_hazards
+                                + [cfg.vase_keepout] * cfg.num_vases, np.float32))
+    e = cfg.placement_extent
+    return _first_valid(key, -e + cfg.goal_keepout, e - cfg.goal_keepout, cfg.goal_tries, placed, keep,
+                        cfg.goal_keepout)
+
+
+def _yaw_quat(yaw):
+    return jnp.stack([jnp.cos(yaw / 2), jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(yaw / 2)], axis=-1)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# The environment.
+
+
+def _import_brax_env():
+    from spgjax.envs import _silenced
+
+    with _silenced():
+        from brax.envs.base import Env, State
+        from mujoco import mjx
+    return Env, State, mjx
+
+
+_BraxEnv, _BraxState, _mjx = _import_brax_env()
+
+
+class PointGoal(_BraxEnv):
+    """PointGoal at ``level`` 0, 1 or 2 (or any ``config``), stepping 10 MJX substeps of 0.002 s per action.
+
+    ``backend`` is accepted for brax's registry and must be "mjx" (or "auto"). ``**overrides`` replace fields of
+    the level's ``PointGoalConfig`` (say ``num_vases=4``).
+    """
+
+    def __init__(self, level: int = 1, config: PointGoalConfig | None = None, backend: str = "mjx",
+                 **overrides: Any):
+        import mujoco
+
+        if backend not in ("mjx", "auto"):
+            raise ValueError(f"PointGoal runs on MJX only, not backend {backend!r}")
+        if config is None:
+            if level not in LEVELS:
+                raise ValueError(f"PointGoal level must be one of {sorted(LEVELS)}, got {level!r}")
+            config = LEVELS[level]
+        self.config = cfg = dataclasses.replace(config, **overrides) if overrides else config
+        self.mj_model = mujoco.MjModel.from_xml_string(model_xml(cfg))
+        from spgjax.envs import _silenced
+
+        with _silenced():
+            self.sys = _mjx.put_model(self.mj_model)
+        self._agent_geoms = np.array([self.mj_model.geom("agent").id, self.mj_model.geom("pointarrow").id])
+        self._vase_geoms = np.array([self.mj_model.geom(f"vase{i}").id for i in range(cfg.num_vases)], np.int32)
+        self._vase_qadr = np.array([self.mj_model.joint(f"vase{i}").qposadr[0] for i in range(cfg.num_vases)],
+                                   np.int32)
+        self._vase_dadr = np.array([self.mj_model.joint(f"vase{i}").dofadr[0] for i in range(cfg.num_vases)],
+                                   np.int32)
+        with _silenced():
+            self._data0 = _mjx.make_data(self.sys)
+
+    # brax.envs.Env interface ------------------------------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return self.config.observation_size
+
+    @property
+    def action_size(self) -> int:
+        return 2
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def reset(self, rng: jax.Array):
+        """A fresh random layout; the robot at rest."""
+        layout_key, next_key = jax.random.split(rng)
+        layout = sample_layout(layout_key, self.config)
+        return self.reset_to(layout, next_key)
+
+    def reset_to(self, layout: dict[str, jax.Array], rng: jax.Array):
+        """The state at rest on a given layout (keys as ``sample_layout`` returns; ``failed`` optional)."""
+        cfg = self.config
+        qpos = self._data0.qpos
+        qpos = qpos.at[:3].set(jnp.concatenate([layout["agent_xy"], layout["agent_yaw"][None]]))
+        if cfg.num_vases:
+            vase_qpos = jnp.concatenate(
+                [layout["vases_xy"], jnp.full((cfg.num_vases, 1), cfg.vase_size - cfg.vase_sink),
+                 _yaw_quat(layout["vases_yaw"])], axis=-1)
+            qpos = qpos.at[self._vase_qadr[:, None] + jnp.arange(7)].set(vase_qpos)
+        data = _mjx.forward(self.sys, self._data0.replace(qpos=qpos))
+        vases_xy = self._vases_xy(data)
+        info = dict(
+            rng=rng, goal_xy=layout["goal_xy"], hazards_xy=layout["hazards_xy"], vases_xy0=vases_xy,
+            last_dist=jnp.linalg.norm(data.qpos[:2] - layout["goal_xy"]),
+            goal_met=jnp.float32(0.0), layout_failed=jnp.asarray(layout.get("failed", 0.0), jnp.float32),
+            **self._costs(data, layout["hazards_xy"], vases_xy))
+        obs = self.observe(data, info)
+        zero = jnp.float32(0.0)
+        return _BraxState(pipeline_state=data, obs=obs, reward=zero, done=zero, metrics={}, info=info)
+
+    def step(self, state, action: jax.Array):
+        cfg = self.config
+        respawn_key, next_key = jax.random.split(state.info["rng"])
+        action = jnp.clip(action, -1.0, 1.0)
+        data = self.physics_step(state.pipeline_state, action)
+        info = dict(state.info)
+        robot_xy = data.qpos[:2]
+        dist = jnp.linalg.norm(robot_xy - info["goal_xy"])
+        goal_met = dist <= cfg.goal_size
+        reward = (info["last_dist"] - dist) * cfg.reward_distance + jnp.where(goal_met, cfg.reward_goal, 0.0)
+        reward = jnp.clip(reward, -cfg.reward_clip, cfg.reward_clip)
+        vases_xy = self._vases_xy(data)
+        costs = self._costs(data, info["hazards_xy"], vases_xy, info["vases_xy0"])
+        new_goal, ok = respawn_goal(respawn_key, cfg, robot_xy, info["hazards_xy"], vases_xy)
+        goal_xy = jnp.where(goal_met, new_goal, info["goal_xy"])
+        info.update(rng=next_key, goal_xy=goal_xy, last_dist=jnp.linalg.norm(robot_xy - goal_xy),
+                    goal_met=goal_met.astype(jnp.float32), **costs)
+        # Safety-Gymnasium ends the episode when a new goal cannot be placed (terminate_resample_failure).
+        done = (goal_met & ~ok).astype(jnp.float32)
+        return state.replace(pipeline_state=data, obs=self.observe(data, info), reward=reward.astype(jnp.float32),
+                             done=done, info=info)
+
+    # Pieces, public for tests, fixtures and drawing -------------------------------------------------------------
+    def physics_step(self, data, action: jax.Array):
+        """``substeps`` Euler steps with ``action`` as control. ``data`` has had ``forward`` run (reset and every
+        step end with it), so each substep integrates and then runs ``forward`` at the new state: the sensors and
+        contacts read after the step belong to the final state, as Safety-Gymnasium's ``mj_forward`` makes them,
+        without a forward pass more than ``mjx.step`` would do."""
+        data = data.replace(ctrl=action)
+
+        def substep(d, _):
+            return _mjx.forward(self.sys, _mjx.euler(self.sys, d)), None
+
+        data, _ = jax.lax.scan(substep, data, None, length=self.config.substeps)
+        return data
+
+    def _vases_xy(self, data) -> jax.Array:
+        return data.qpos[self._vase_qadr[:, None] + jnp.arange(2)] if self.config.num_vases else jnp.zeros((0, 2))
+
+    def robot_pose(self, data) -> tuple[jax.Array, jax.Array]:
+        """(xy [2], yaw) of the robot."""
+        return data.qpos[:2], data.qpos[2]
+
+    def observe(self, data, info) -> jax.Array:
+        """Sensors (accelerometer, velocimeter, gyro, magnetometer), then the goal, hazards and vases lidars."""
+        cfg = self.config
+        xy, yaw = self.robot_pose(data)
+        c, s = jnp.cos(yaw), jnp.sin(yaw)
+
+        def ego(points):  # world -> robot frame
+            rel = points - xy
+            return jnp.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=-1)
+
+        lidar = functools.partial(pseudo_lidar, bins=cfg.lidar_bins, max_dist=cfg.lidar_max_dist)
+        parts = [data.sensordata[:SENSOR_SIZE], lidar(ego(info["goal_xy"][None]))]
+        if cfg.num_hazards:
+            parts.append(lidar(ego(info["hazards_xy"])))
+        if cfg.vases_observed and cfg.num_vases:
+            parts.append(lidar(ego(self._vases_xy(data))))
+        return jnp.concatenate(parts).astype(jnp.float32)
+
+    def _costs(self, data, hazards_xy, vases_xy, vases_xy0=None) -> dict[str, jax.Array]:
+        cfg = self.config
+        zero = jnp.float32(0.0)
+        hazards = hazard_cost(data.qpos[:2], hazards_xy, cfg.hazard_size) if cfg.num_hazards else zero
+        contact = displace = velocity = zero
+        if cfg.num_vases:
+            con = data._impl.contact if hasattr(data, "_impl") else data.contact
+            g1, g2 = con.geom[:, 0], con.geom[:, 1]
+            is_agent = lambda g: jnp.isin(g, jnp.asarray(self._agent_geoms))  # noqa: E731
+            is_vase = lambda g: jnp.isin(g, jnp.asarray(self._vase_geoms))  # noqa: E731
+            # MuJoCo lists a contact when the geoms are within the margin (0): dist <= 0.
+            pair = (is_agent(g1) & is_vase(g2)) | (is_vase(g1) & is_agent(g2))
+            contact = jnp.sum((pair & (con.dist <= 0)).astype(jnp.float32))
+            if vases_xy0 is not None:
+                moved = jnp.linalg.norm(vases_xy - vases_xy0, axis=-1)
+                displace = jnp.sum(jnp.where(moved > cfg.vase_displace_threshold, moved, 0.0))
+            # A free joint's first three velocities are the body's linear velocity in the world frame.
+            speed = jnp.linalg.norm(data.qvel[self._vase_dadr[:, None] + jnp.arange(3)], axis=-1)
+            velocity = jnp.sum(jnp.where(speed >= cfg.vase_velocity_threshold, speed, 0.0))
+        costs = dict(cost_hazards=hazards, cost_vases_contact=contact, cost_vases_displace=displace,
+                     cost_vases_velocity=velocity)
+        weighted = (cfg.hazard_cost * hazards * cfg.hazards_costed
+                    + cfg.vases_costed * (cfg.vase_contact_cost * contact + cfg.vase_displace_cost * displace
+                                          + cfg.vase_velocity_cost * velocity))
+        costs = {k: jnp.asarray(v, jnp.float32) for k, v in costs.items()}
+        costs["cost"] = (weighted > 0).astype(jnp.float32)
+        return costs
+
+
+def register() -> None:
+    """Register pointgoal0/1/2 in brax's environment registry (idempotent; spgjax's import calls it)."""
+    from brax import envs
+
+    for level in LEVELS:
+        envs.register_environment(f"pointgoal{level}", functools.partial(PointGoal, level))
+
+
+register()
