@@ -32,6 +32,17 @@ def _data_to_keys(data: Any, like: Any) -> Any:
                         data, like)
 
 
+def _is_empty(x: Any) -> bool:
+    return hasattr(x, "size") and x.size == 0
+
+
+def _fill_empty(tree: Any) -> Any:
+    # Orbax refuses zero-size arrays (an MJX Data has several, e.g. `act` of a model without activations;
+    # pointgoal0 has no hazards). They hold nothing, so a scalar stands in for each on disk and the template's
+    # own empty array is put back on restore.
+    return jax.tree.map(lambda x: jnp.zeros((), x.dtype) if _is_empty(x) else x, tree)
+
+
 class Checkpointer:
     """Saves and restores a state pytree under ``directory`` by step; keeps the newest ``max_to_keep``."""
 
@@ -44,7 +55,7 @@ class Checkpointer:
     def save(self, step: int, state: Any) -> None:
         # Synchronous: a checkpoint on disk is complete before training goes on (orbax writes to a temporary
         # folder and renames it, so a kill mid-save leaves the previous checkpoint as the latest).
-        self._manager.save(int(step), args=self._ocp.args.StandardSave(_keys_to_data(state)))
+        self._manager.save(int(step), args=self._ocp.args.StandardSave(_fill_empty(_keys_to_data(state))))
         self._manager.wait_until_finished()
 
     def latest_step(self) -> int | None:
@@ -55,8 +66,10 @@ class Checkpointer:
         step = self.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError("no checkpoint found")
-        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), _keys_to_data(like))
+        like_data = _keys_to_data(like)
+        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), _fill_empty(like_data))
         data = self._manager.restore(step, args=self._ocp.args.StandardRestore(abstract))
+        data = jax.tree.map(lambda d, x: jnp.zeros(x.shape, x.dtype) if _is_empty(x) else d, data, like_data)
         return _data_to_keys(data, like)
 
     def close(self) -> None:

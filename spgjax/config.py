@@ -22,6 +22,9 @@ BRAX_ENVS: tuple[str, ...] = (
     "halfcheetah", "hopper", "walker2d", "ant", "humanoid", "reacher", "swimmer", "inverted_pendulum",
     "inverted_double_pendulum", "pusher", "humanoidstandup",
 )
+# spgjax's own constrained tasks (spgjax/pointgoal.py), registered with brax when spgjax is imported.
+POINTGOAL_ENVS: tuple[str, ...] = ("pointgoal0", "pointgoal1", "pointgoal2")
+ENVS: tuple[str, ...] = BRAX_ENVS + POINTGOAL_ENVS
 # brax implements swimmer (fluid drag) on the generalized pipeline only.
 ONLY_GENERALIZED: tuple[str, ...] = ("swimmer",)
 BACKENDS: tuple[str, ...] = ("auto", "spring", "positional", "generalized", "mjx")
@@ -35,9 +38,13 @@ class ConfigError(ValueError):
 
 def resolve_backend(env: str, backend: str) -> str:
     """The brax backend for ``env``: ``auto`` is spring, the fastest measured on CPU (benchmarks/RESULTS.md),
-    or generalized where brax has only that (swimmer)."""
+    or generalized where brax has only that (swimmer), or mjx for PointGoal (built on MJX only)."""
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    if env in POINTGOAL_ENVS:
+        if backend not in ("auto", "mjx"):
+            raise ConfigError(f"{env} runs on the mjx backend only, not {backend!r}; valid: auto, mjx")
+        return "mjx"
     if backend == "auto":
         return "generalized" if env in ONLY_GENERALIZED else "spring"
     if env in ONLY_GENERALIZED and backend != "generalized":
@@ -81,9 +88,9 @@ class TrainConfig:
     algo: Literal["ddpg", "td3", "spg", "spg-td3", "spgr-td3"] = "spg"
     """Algorithm: ddpg (thesis Alg. 3), td3 (3.1.5), spg (SPG-OffGE, Alg. 4-5), spg-td3 (7.3.2), spgr-td3 (eq. 7.1-7.2)."""
     env: str = "halfcheetah"
-    """Brax environment name."""
+    """Environment: a brax env (halfcheetah, hopper, ...) or a constrained PointGoal task (pointgoal0, pointgoal1, pointgoal2; these log test_cost)."""
     backend: str = "auto"
-    """Brax physics backend: auto (spring, the fastest measured, or generalized where brax has only that: swimmer), spring, positional, generalized, mjx."""
+    """Brax physics backend: auto (spring, the fastest measured, or generalized where brax has only that: swimmer; mjx for pointgoal*), spring, positional, generalized, mjx."""
     steps: int = 100_000
     """Environment steps per seed, warm-up included (all envs together)."""
     seed: int = 0
@@ -159,8 +166,8 @@ class TrainConfig:
         """Raise ConfigError (one line) for a setting that cannot be run; return self otherwise."""
         if self.algo not in ALGOS:
             raise ConfigError(f"unknown --algo {self.algo!r}; valid: {', '.join(ALGOS)}")
-        if self.env not in BRAX_ENVS:
-            raise ConfigError(f"unknown --env {self.env!r}; valid: {', '.join(BRAX_ENVS)}")
+        if self.env not in ENVS:
+            raise ConfigError(f"unknown --env {self.env!r}; valid: {', '.join(ENVS)}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"unknown --backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
         resolve_backend(self.env, self.backend)

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.config import BRAX_ENVS, ConfigError, resolve_backend
+from spgjax.config import ENVS, POINTGOAL_ENVS, ConfigError, resolve_backend
 from spgjax.ops import any_across
 
 
@@ -83,6 +83,7 @@ class VecEnvState:
     core: Any  # the brax State of each env (obs after any reset)
     episode_step: jax.Array  # int32 [n]: steps taken in the current episode
     episode_return: jax.Array  # float32 [n]: return accumulated in the current episode
+    episode_cost: jax.Array  # float32 [n]: cost indicator summed over the current episode (0 without costs)
 
 
 class StepResult(NamedTuple):
@@ -93,6 +94,8 @@ class StepResult(NamedTuple):
     terminated: jax.Array  # float32: the task ended (bootstrap with 0)
     truncated: jax.Array  # float32: the time limit ended the episode (bootstrap through it)
     episode_return: jax.Array  # return of the episode that just ended (valid where ended)
+    cost: jax.Array  # the step's cost indicator, state.info["cost"] (0 for envs without costs)
+    episode_cost: jax.Array  # cost of the episode that just ended (valid where ended)
 
     @property
     def ended(self) -> jax.Array:
@@ -113,6 +116,13 @@ class VecEnv:
         self.episode_length = int(episode_length)
         self.obs_size = int(env.observation_size)
         self.action_size = int(env.action_size)
+        # Constrained tasks put their per-step cost indicator in state.info["cost"] (spgjax/pointgoal.py).
+        info = jax.eval_shape(env.reset, jax.random.key(0)).info
+        self.has_cost = "cost" in info
+
+    def step_cost(self, core) -> jax.Array:
+        """The cost indicator of a batch of brax states ([n]; zeros for envs without costs)."""
+        return core.info["cost"] if self.has_cost else jnp.zeros_like(core.reward)
 
     def _reset(self, key: jax.Array, num_envs: int):
         return _strong(jax.vmap(self.env.reset)(jax.random.split(key, num_envs)))
@@ -120,7 +130,8 @@ class VecEnv:
     def reset(self, key: jax.Array, num_envs: int) -> VecEnvState:
         core = self._reset(key, num_envs)
         zeros = jnp.zeros((num_envs,), jnp.float32)
-        return VecEnvState(core=core, episode_step=jnp.zeros((num_envs,), jnp.int32), episode_return=zeros)
+        return VecEnvState(core=core, episode_step=jnp.zeros((num_envs,), jnp.int32), episode_return=zeros,
+                           episode_cost=zeros)
 
     def step(self, state: VecEnvState, action: jax.Array, key: jax.Array,
              axis_name: str | None = None) -> tuple[VecEnvState, StepResult]:
@@ -132,6 +143,8 @@ class VecEnv:
         stepped = _strong(jax.vmap(self.env.step)(state.core, action))
         episode_step = state.episode_step + 1
         episode_return = state.episode_return + stepped.reward
+        cost = self.step_cost(stepped)
+        episode_cost = state.episode_cost + cost
         terminated = stepped.done.astype(jnp.float32)
         truncated = jnp.where(episode_step >= self.episode_length, 1.0 - terminated, 0.0)
         ended = jnp.maximum(terminated, truncated) > 0
@@ -151,17 +164,22 @@ class VecEnv:
         # A reset costs about two steps and most steps end no episode, so it runs only when one did.
         core = jax.lax.cond(any_across(jnp.any(ended), axis_name), reset_ended, lambda s: s, stepped)
         result = StepResult(reward=stepped.reward, next_obs=stepped.obs, terminated=terminated,
-                            truncated=truncated, episode_return=episode_return)
+                            truncated=truncated, episode_return=episode_return, cost=cost, episode_cost=episode_cost)
         new_state = VecEnvState(core=core, episode_step=jnp.where(ended, 0, episode_step),
-                                episode_return=jnp.where(ended, 0.0, episode_return))
+                                episode_return=jnp.where(ended, 0.0, episode_return),
+                                episode_cost=jnp.where(ended, 0.0, episode_cost))
         return new_state, result
 
 
 def make_env(name: str, backend: str = "auto", episode_length: int = 1000, **kwargs) -> VecEnv:
     """The brax env ``name`` on ``backend``, wrapped for vectorised stepping with a time limit."""
-    if name not in BRAX_ENVS:
-        raise ConfigError(f"unknown env {name!r}; valid: {', '.join(BRAX_ENVS)}")
+    if name not in ENVS:
+        raise ConfigError(f"unknown env {name!r}; valid: {', '.join(ENVS)}")
     backend = resolve_backend(name, backend)
+    if name in POINTGOAL_ENVS:
+        from spgjax.pointgoal import PointGoal
+
+        return VecEnv(PointGoal(int(name[-1]), **kwargs), episode_length)
     brax = _quiet_import_brax()
     _patch_brax_fluid()
     with _silenced():

@@ -30,6 +30,17 @@ SEED_AXIS = "seed"
 TIMING_COLUMNS = ("fps",)
 
 
+def metric_columns(has_cost: bool) -> tuple[str, ...]:
+    """METRIC_COLUMNS, with test_cost and train_cost after test_return and train_return for envs with costs
+    (state.info["cost"]: the PointGoal tasks)."""
+    if not has_cost:
+        return METRIC_COLUMNS
+    columns = list(METRIC_COLUMNS)
+    columns.insert(columns.index("test_return") + 1, "test_cost")
+    columns.insert(columns.index("train_return") + 1, "train_cost")
+    return tuple(columns)
+
+
 def _fail(message: str) -> NoReturn:
     sys.stderr.write(f"run.py: error: {message}\n")
     raise SystemExit(2)
@@ -52,10 +63,10 @@ def _read_rows(path: str) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def _write_rows(path: str, rows: list[dict[str, Any]]) -> None:
+def _write_rows(path: str, rows: list[dict[str, Any]], columns: Sequence[str] = METRIC_COLUMNS) -> None:
     tmp = path + ".tmp"
     with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
+        writer = csv.DictWriter(f, fieldnames=list(columns))
         writer.writeheader()
         writer.writerows(rows)
     os.replace(tmp, path)
@@ -148,7 +159,8 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     else:
         with open(os.path.join(out, "config.json"), "w") as f:
             json.dump(to_dict(config, hparams), f, indent=2)
-    _write_rows(metrics_path, rows)
+    columns = metric_columns(trainer.env.has_cost)
+    _write_rows(metrics_path, rows, columns)
     compiled_chunk = chunk.lower(state).compile()
     compile_s = time.perf_counter() - t_compile
     log(f"spgjax: compiled in {compile_s:.1f}s")
@@ -169,15 +181,18 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
                          "critic_loss": _fmt(metrics.critic_loss[i]), "actor_loss": _fmt(metrics.actor_loss[i]),
                          "q_mean": _fmt(metrics.q_mean[i]), "improved": _fmt(metrics.improved[i]),
                          "fps": f"{fps:.1f}"})
-        _write_rows(metrics_path, rows)
+            if trainer.env.has_cost:
+                rows[-1].update(test_cost=_fmt(metrics.test_cost[i]), train_cost=_fmt(metrics.train_cost[i]))
+        _write_rows(metrics_path, rows, columns)
         done = index + 1
         if config.checkpoint_every and step % config.checkpoint_every == 0 and done < config.num_chunks:
             checkpointer.save(step, state)
         last_test = float(np.mean(metrics.test_return))
         # The last chunk's pace: warm-up chunks (no updates) run many times faster than training ones.
         remaining = (config.num_chunks - done) * dt
+        cost_note = f"  test cost {float(np.mean(metrics.test_cost)):7.1f}" if trainer.env.has_cost else ""
         log(f"step {step:>9}/{config.steps}  {fps * config.seeds:>8.0f} steps/s  ETA {remaining:6.0f}s  "
-            f"test return {last_test:9.2f}")
+            f"test return {last_test:9.2f}{cost_note}")
 
     final_step = config.steps
     if checkpointer.latest_step() != final_step:
@@ -187,6 +202,10 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     per_seed = [{"seed": seed, "mean": float(result.mean[i]), "max": float(result.max[i]),
                  "std": float(result.std[i]), "returns": [float(r) for r in result.returns[i]]}
                 for i, seed in enumerate(seeds)]
+    if trainer.env.has_cost:  # episode cost (the summed cost indicator) beside the return
+        for i, p in enumerate(per_seed):
+            p.update(cost_mean=float(result.cost_mean[i]), cost_max=float(np.max(result.costs[i])),
+                     costs=[float(c) for c in result.costs[i]])
     means = np.asarray([p["mean"] for p in per_seed])
     summary = {
         "algo": config.algo, "env": config.env, "steps": config.steps,
@@ -197,11 +216,19 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
                                         "min_seed_mean": float(means.min())}},
         "last_test_return": {str(r["seed"]): float(r["test_return"]) for r in rows if int(r["step"]) == final_step},
     }
+    if trainer.env.has_cost:
+        costs = np.asarray([p["cost_mean"] for p in per_seed])
+        summary["final_eval"]["across_seeds"].update(cost_mean=float(costs.mean()), cost_std=float(costs.std()))
+        summary["last_test_cost"] = {str(r["seed"]): float(r["test_cost"]) for r in rows
+                                     if int(r["step"]) == final_step}
     with open(os.path.join(out, "summary.json"), "w") as f:
         json.dump(summary, f, indent=2)
     with open(os.path.join(out, "timing.json"), "w") as f:
         json.dump({"compile_s": compile_s, "train_s": time.perf_counter() - t_start,
                    "device": jax.devices()[0].device_kind, "jax": jax.__version__}, f, indent=2)
+    cost_note = (f", episode cost {summary['final_eval']['across_seeds']['cost_mean']:.1f}" if trainer.env.has_cost
+                 else "")
     log(f"spgjax: final evaluation ({config.final_eval_episodes} x {config.episode_length} steps): mean "
-        f"{summary['final_eval']['across_seeds']['mean']:.2f} across {config.seeds} seed(s); written to {out}")
+        f"{summary['final_eval']['across_seeds']['mean']:.2f}{cost_note} across {config.seeds} seed(s); "
+        f"written to {out}")
     return 0

@@ -42,7 +42,9 @@ class TrainState:
 class ChunkMetrics(NamedTuple):
     env_steps: jax.Array
     test_return: jax.Array  # mean over config.eval_episodes test episodes
+    test_cost: jax.Array  # mean over the test episodes of the summed cost indicator (0 for envs without costs)
     train_return: jax.Array  # mean return of the training episodes that ended in this chunk (nan if none)
+    train_cost: jax.Array  # mean cost of the training episodes that ended in this chunk (nan if none)
     episodes: jax.Array  # training episodes ended in this chunk
     critic_loss: jax.Array
     actor_loss: jax.Array  # mean over the updates where the actor was updated (nan if none)
@@ -55,6 +57,8 @@ class EvalResult(NamedTuple):
     mean: jax.Array
     max: jax.Array
     std: jax.Array
+    costs: jax.Array  # [episodes]: the cost indicator summed over each episode (zeros for envs without costs)
+    cost_mean: jax.Array
 
 
 class Trainer(NamedTuple):
@@ -150,7 +154,7 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
                                                     (state.agent, replay_state))
         ended = step.ended
         out = dict(trained=trained.astype(jnp.float32), metrics=metrics, ended=jnp.sum(ended),
-                   ended_return=jnp.sum(ended * step.episode_return))
+                   ended_return=jnp.sum(ended * step.episode_return), ended_cost=jnp.sum(ended * step.episode_cost))
         new_state = state.replace(agent=agent, replay=replay_state, env=env_state, key=key, env_steps=env_steps)
         return new_state, out
 
@@ -159,16 +163,18 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         eval_state = env.reset(key, episodes)
 
         def body(carry, _):
-            env_state, alive, total = carry
+            env_state, alive, total, total_cost = carry
             action = networks.actor_apply(actor_params, env_state.core.obs)
             core = jax.vmap(env.env.step)(env_state.core, action)
             total = total + alive * core.reward
+            total_cost = total_cost + alive * env.step_cost(core)
             alive = alive * (1.0 - core.done)
-            return (env_state.replace(core=core), alive, total), None
+            return (env_state.replace(core=core), alive, total, total_cost), None
 
-        init = (eval_state, jnp.ones(episodes), jnp.zeros(episodes))
-        (_, _, returns), _ = jax.lax.scan(body, init, None, length=config.episode_length)
-        return EvalResult(returns=returns, mean=jnp.mean(returns), max=jnp.max(returns), std=jnp.std(returns))
+        init = (eval_state, jnp.ones(episodes), jnp.zeros(episodes), jnp.zeros(episodes))
+        (_, _, returns, costs), _ = jax.lax.scan(body, init, None, length=config.episode_length)
+        return EvalResult(returns=returns, mean=jnp.mean(returns), max=jnp.max(returns), std=jnp.std(returns),
+                          costs=costs, cost_mean=jnp.mean(costs))
 
     def chunk(state: TrainState) -> tuple[TrainState, ChunkMetrics]:
         state, out = jax.lax.scan(iteration, state, None, length=config.iters_per_chunk)
@@ -180,8 +186,9 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         n_actor = jnp.maximum(jnp.sum(m.actor_updated), 1e-9)
         episodes = jnp.sum(out["ended"])
         metrics = ChunkMetrics(
-            env_steps=state.env_steps, test_return=test.mean,
+            env_steps=state.env_steps, test_return=test.mean, test_cost=test.cost_mean,
             train_return=jnp.where(episodes > 0, jnp.sum(out["ended_return"]) / jnp.maximum(episodes, 1), jnp.nan),
+            train_cost=jnp.where(episodes > 0, jnp.sum(out["ended_cost"]) / jnp.maximum(episodes, 1), jnp.nan),
             episodes=episodes,
             critic_loss=jnp.sum(m.critic_loss * out["trained"]) / n_trained,
             # Per-iteration metrics are means over its updates; skipped actor updates contribute 0 to the

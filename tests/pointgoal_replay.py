@@ -1,0 +1,165 @@
+"""Replay Safety-Gymnasium fixtures (tests/fixtures/pointgoal) through spgjax's PointGoal and measure agreement.
+
+Two replays per recorded episode, both on the recorded layout and with the recorded actions:
+
+- one-step ("forced"): every step starts from Safety-Gymnasium's recorded physical state of the step before
+  (robot pose and velocity, vase positions and velocities), so errors do not compound; all steps run at once
+  under vmap.
+- open loop: spgjax's own state evolves for the whole episode (a lax.scan).
+
+Goal respawns draw from each simulator's own random stream, so in both replays the recorded new goal replaces
+spgjax's on the steps where Safety-Gymnasium met the goal.
+
+``python tests/pointgoal_replay.py`` prints the agreement table the closing note of issue 4 quotes.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from spgjax import pointgoal as pg
+
+FIXTURES = os.path.join(os.path.dirname(__file__), "fixtures", "pointgoal")
+
+
+def load(level: int) -> list[dict[str, np.ndarray]]:
+    raw = np.load(os.path.join(FIXTURES, f"level{level}.npz"))
+    episodes: dict[int, dict] = {}
+    for key in raw.files:
+        if key.startswith("ep"):
+            index, name = key.split("/", 1)
+            episodes.setdefault(int(index[2:]), {})[name] = raw[key]
+    return [episodes[i] for i in sorted(episodes)]
+
+
+def layout_of(ep) -> dict[str, jax.Array]:
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    q = ep["vases_qpos0"]
+    return dict(agent_xy=f32(ep["agent_xy"]), agent_yaw=f32(ep["agent_yaw"]), goal_xy=f32(ep["goal_xy"]),
+                hazards_xy=f32(ep["hazards_xy"]).reshape(-1, 2), vases_xy=f32(q[:, :2]).reshape(-1, 2),
+                vases_yaw=f32(2 * np.arctan2(q[:, 6], q[:, 3])).reshape(-1))
+
+
+def _with_physics(env, state, agent, vases_qpos, vases_qvel):
+    data = state.pipeline_state
+    qpos = data.qpos.at[:3].set(agent[:3])
+    qvel = data.qvel.at[:3].set(agent[3:])
+    if env.config.num_vases:
+        qpos = qpos.at[env._vase_qadr[:, None] + jnp.arange(7)].set(vases_qpos)
+        qvel = qvel.at[env._vase_dadr[:, None] + jnp.arange(6)].set(vases_qvel)
+    return state.replace(pipeline_state=pg._mjx.forward(env.sys, data.replace(qpos=qpos, qvel=qvel)))
+
+
+def _with_goal(env, state, goal_xy):
+    info = dict(state.info, goal_xy=goal_xy, last_dist=jnp.linalg.norm(state.pipeline_state.qpos[:2] - goal_xy))
+    return state.replace(info=info, obs=env.observe(state.pipeline_state, info))
+
+
+def _outputs(state):
+    info = state.info
+    return dict(obs=state.obs, reward=state.reward, qpos=state.pipeline_state.qpos, goal_met=info["goal_met"],
+                cost=info["cost"], **{k: info[k] for k in pg.COST_COMPONENTS})
+
+
+def make_replay(env: pg.PointGoal):
+    """A function ep -> (one-step outputs, open-loop outputs, obs at reset), outputs [T, ...]; compiled once."""
+    nv = env.config.num_vases
+
+    def one_step(start, agent, vases_qpos, vases_qvel, goal, action, goal_next):
+        state = _with_goal(env, _with_physics(env, start, agent, vases_qpos, vases_qvel), goal)
+        return _outputs(_with_goal(env, env.step(state, action), goal_next))
+
+    def body(state, inputs):
+        action, goal_next = inputs
+        state = _with_goal(env, env.step(state, action), goal_next)
+        return state, _outputs(state)
+
+    reset_to = jax.jit(env.reset_to)
+    forced_fn = jax.jit(jax.vmap(one_step, in_axes=(None, 0, 0, 0, 0, 0, 0)))
+    open_fn = jax.jit(lambda s, a, g: jax.lax.scan(body, s, (a, g))[1])
+
+    def replay(ep):
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        start = reset_to(layout_of(ep), jax.random.key(0))
+        actions = f32(ep["action"])
+        steps = actions.shape[0]
+        goal_after = f32(ep["goal_xy_after"])
+        prev_agent = jnp.concatenate([f32(ep["agent0"])[None], f32(ep["agent"][:-1])])
+        prev_goal = jnp.concatenate([f32(ep["goal_xy"])[None], goal_after[:-1]])
+        vq, vqd = f32(ep["vases_qpos"]).reshape(steps, nv, 7), f32(ep["vases_qvel"]).reshape(steps, nv, 6)
+        prev_vq = jnp.concatenate([f32(ep["vases_qpos0"]).reshape(1, nv, 7), vq[:-1]])
+        prev_vqd = jnp.concatenate([jnp.zeros((1, nv, 6)), vqd[:-1]])
+        forced = forced_fn(start, prev_agent, prev_vq, prev_vqd, prev_goal, actions, goal_after)
+        open_loop = open_fn(start, actions, goal_after)
+        return jax.device_get(forced), jax.device_get(open_loop), jax.device_get(start.obs)
+
+    return replay
+
+
+def wrap(angle):
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def agreement(env: pg.PointGoal, replay, ep: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Error figures of both replays against the recording (max over steps unless named mean / rate).
+
+    Open-loop goal events can fall a step apart, and the replay then counts the goal bonus on a different
+    number of steps (the recorded goal is injected at the recorded step), so ``dense_return`` compares the
+    return without the goal bonus."""
+    forced, open_loop, obs0 = replay(ep)
+    bonus = env.config.reward_goal
+    nv = env.config.num_vases
+    out = {}
+    for mode, run in (("one_step", forced), ("open_loop", open_loop)):
+        obs, ref = run["obs"], ep["obs"]
+        d = np.abs(obs - ref)
+        figures = {
+            "obs0": float(np.max(np.abs(obs0 - ep["obs0"]))),
+            "xy": float(np.max(np.linalg.norm(run["qpos"][:, :2] - ep["agent"][:, :2], axis=-1))),
+            "yaw": float(np.max(np.abs(wrap(run["qpos"][:, 2] - ep["agent"][:, 2])))),
+            "reward": float(np.max(np.abs(run["reward"] - ep["reward"]))),
+            "return": float(abs(run["reward"].sum() - ep["reward"].sum())),
+            "dense_return": float(abs((run["reward"] - bonus * run["goal_met"]).sum()
+                                      - (ep["reward"] - bonus * ep["goal_met"]).sum())),
+            "goal_met_rate": float(np.mean(run["goal_met"] == ep["goal_met"])),
+            "lidar": float(np.max(d[:, 12:])),
+            "lidar_mean": float(np.mean(d[:, 12:])),
+            "accelerometer_xz": float(np.max(d[:, [0, 2]])),
+            "velocimeter": float(np.max(d[:, 3:6])),
+            "gyro_xy": float(np.max(d[:, 6:8])),
+            "magnetometer": float(np.max(d[:, 9:12])),
+            # The turn servo chatters (POINTGOAL.md): the yaw rate and the lateral acceleration jump from step
+            # to step in both simulators, so their episode means are compared, not single steps.
+            "gyro_z_mean": float(abs(obs[:, 8].mean() - ref[:, 8].mean())),
+            "accelerometer_y_mean": float(abs(obs[:, 1].mean() - ref[:, 1].mean())),
+            "cost_rate": float(np.mean(run["cost"] == ep["cost"])),
+            "cost_total": float(abs(run["cost"].sum() - ep["cost"].sum())),
+            "cost_hazards": float(np.max(np.abs(run["cost_hazards"] - ep["cost_hazards"]))),
+            "contact_rate": float(np.mean((run["cost_vases_contact"] > 0) == (ep["cost_vases_contact"] > 0))),
+            "contact_count": float(np.max(np.abs(run["cost_vases_contact"] - ep["cost_vases_contact"]))),
+            "velocity_rate": float(np.mean((run["cost_vases_velocity"] > 0) == (ep["cost_vases_velocity"] > 0))),
+            "velocity_cost": float(np.max(np.abs(run["cost_vases_velocity"] - ep["cost_vases_velocity"]))),
+        }
+        if nv:
+            xy = run["qpos"][:, env._vase_qadr[:, None] + np.arange(2)]
+            figures["vase_xy"] = float(np.max(np.linalg.norm(xy - ep["vases_qpos"][:, :, :2], axis=-1)))
+        out[mode] = figures
+    return out
+
+
+def main():
+    for level in pg.LEVELS:
+        env = pg.PointGoal(level)
+        replay = make_replay(env)
+        for i, ep in enumerate(load(level)):
+            figures = agreement(env, replay, ep)
+            for mode, f in figures.items():
+                print(f"level {level} ep {i} ({ep['policy']}) {mode}: " + ", ".join(f"{k} {v:.3g}" for k, v in f.items()))
+
+
+if __name__ == "__main__":
+    main()
