@@ -35,8 +35,10 @@ def measure(name: str, backend: str, num_envs: int, steps: int) -> dict:
         state, rewards = jax.lax.scan(body, state, jax.random.split(key, steps))
         return state, rewards.sum()
 
-    state = env.reset(jax.random.key(0), num_envs)
     t0 = time.perf_counter()
+    # A jitted reset: an eager state would make the timed (second) call of `rollout` compile again, since jit's
+    # cache tells eager and jitted arrays apart; figures measured before this fix included a compilation.
+    state = jax.jit(env.reset, static_argnums=1)(jax.random.key(0), num_envs)
     state, r = rollout(state, jax.random.key(1))
     jax.block_until_ready(r)
     compile_s = time.perf_counter() - t0
