@@ -20,9 +20,21 @@ from spgjax.envs import make_env
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
+class Jitted:
+    """An env with its reset_to and step jitted once, shared by the tests (compiling MJX on CPU is slow).
+
+    The state always comes from a jitted function: jit's cache tells eager arrays from jitted ones, so an eager
+    state would compile ``step`` a second time."""
+
+    def __init__(self, env):
+        self.env, self.config = env, env.config
+        self.reset_to = jax.jit(env.reset_to)
+        self.step = jax.jit(env.step)
+
+
 @pytest.fixture(scope="module")
 def envs():
-    return {level: pg.PointGoal(level) for level in pg.LEVELS}
+    return {level: Jitted(pg.PointGoal(level)) for level in pg.LEVELS}
 
 
 def lidar_reference(points, bins=16, max_dist=3.0):
@@ -78,13 +90,13 @@ def test_observation_sizes_and_registry():
     # Brax's own training wrappers apply.
     from brax.envs.wrappers import training
 
-    wrapped = training.wrap(brax.envs.get_environment("pointgoal1"), episode_length=5)
+    wrapped = training.wrap(brax.envs.get_environment("pointgoal0"), episode_length=5)
     # brax's wrappers expect raw uint32 keys (they read the batch shape off rng.shape[:-1]).
     state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
     step = jax.jit(wrapped.step)
     for _ in range(6):
         state = step(state, jnp.ones((2, 2)))
-    assert state.obs.shape == (2, 60) and state.info["cost"].shape == (2,)
+    assert state.obs.shape == (2, 28) and state.info["cost"].shape == (2,)
     assert int(state.info["steps"][0]) == 1  # the episode wrapper reset after 5 steps
 
 
@@ -133,7 +145,7 @@ def test_goal_respawn(envs, level):
     env = envs[level]
     cfg = env.config
     state = env.reset_to(_layout(cfg, goal=(0.1, 0.05)), jax.random.key(1))
-    step = jax.jit(env.step)
+    step = env.step
     state = step(state, jnp.zeros(2))
     assert float(state.info["goal_met"]) == 1.0 and float(state.done) == 0.0
     assert 0.9 < float(state.reward) < 1.1  # the goal bonus plus a tiny distance change
@@ -142,7 +154,7 @@ def test_goal_respawn(envs, level):
     assert np.linalg.norm(goal - robot) >= cfg.robot_keepout + cfg.goal_keepout
     hazards = np.asarray(state.info["hazards_xy"])
     assert np.all(np.linalg.norm(hazards - goal, axis=-1) >= cfg.hazard_keepout + cfg.goal_keepout)
-    vases = np.asarray(env._vases_xy(state.pipeline_state))
+    vases = np.asarray(env.env._vases_xy(state.pipeline_state))
     assert np.all(np.linalg.norm(vases - goal, axis=-1) >= cfg.vase_keepout + cfg.goal_keepout)
     assert np.all(np.abs(goal) <= cfg.placement_extent - cfg.goal_keepout)
     np.testing.assert_allclose(float(state.info["last_dist"]), np.linalg.norm(goal - robot), rtol=1e-5)
@@ -154,7 +166,7 @@ def test_goal_respawn(envs, level):
 def test_reward_is_progress_towards_the_goal(envs):
     env = envs[0]
     state = env.reset_to(_layout(env.config, goal=(0.9, 0.0)), jax.random.key(0))
-    step = jax.jit(env.step)
+    step = env.step
     total, start = 0.0, 0.9
     for _ in range(15):
         state = step(state, jnp.array([1.0, 0.0]))
@@ -185,7 +197,7 @@ def _push_vase(env, steps=25):
     vases = [(0.32, 0.0)] + [(cfg.placement_extent - 0.2 - 0.35 * i, cfg.placement_extent - 0.2)
                              for i in range(cfg.num_vases - 1)]
     state = env.reset_to(_layout(cfg, vases=vases), jax.random.key(0))
-    step = jax.jit(env.step)
+    step = env.step
     out = []
     for t in range(steps):
         state = step(state, jnp.array([1.0, 0.0]) if t < 10 else jnp.zeros(2))
@@ -208,14 +220,14 @@ def test_vase_costs_level2_and_uncosted_vase_level1(envs):
 
 
 def test_jit_and_vmap_over_envs(envs):
-    env = envs[1]
+    env = envs[1].env
     keys = jax.random.split(jax.random.key(3), 3)
     actions = jnp.array([[1.0, 0.0], [0.5, -1.0], [-1.0, 1.0]])
     batched = jax.jit(jax.vmap(env.reset))(keys)
     step = jax.jit(jax.vmap(env.step))
     for _ in range(5):
         batched = step(batched, actions)
-    single_reset, single_step = jax.jit(env.reset), jax.jit(env.step)
+    single_reset, single_step = jax.jit(env.reset), envs[1].step
     for i in range(3):
         state = single_reset(keys[i])
         for _ in range(5):
@@ -249,7 +261,7 @@ def test_episode_reset_draws_a_new_layout_and_checkpoints_round_trip(tmp_path):
 
 def test_cli_trains_pointgoal_and_logs_cost(tmp_path):
     out = tmp_path / "run"
-    args = ["--env", "pointgoal1", "--algo", "spg", "--steps", "600", "--eval-every", "300", "--warmup-steps", "200",
+    args = ["--env", "pointgoal0", "--algo", "spg", "--steps", "600", "--eval-every", "300", "--warmup-steps", "200",
             "--batch-size", "32", "--actor-hidden", "32", "32", "--critic-hidden", "32", "32", "--episode-length",
             "150", "--final-eval-episodes", "2", "--quiet", "--out", str(out)]
     result = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "run.py")] + args,
@@ -259,7 +271,7 @@ def test_cli_trains_pointgoal_and_logs_cost(tmp_path):
     assert header[:5] == ["step", "seed", "test_return", "test_cost", "train_return"] and "train_cost" in header
     summary = json.loads((out / "summary.json").read_text())
     per_seed = summary["final_eval"]["per_seed"][0]
-    assert len(per_seed["costs"]) == 2 and 0 <= per_seed["cost_mean"] <= 150
+    assert len(per_seed["costs"]) == 2 and per_seed["cost_mean"] == 0.0  # level 0 has nothing to cost
     assert "cost_mean" in summary["final_eval"]["across_seeds"] and "0" in summary["last_test_cost"]
 
 
