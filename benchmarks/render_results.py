@@ -55,6 +55,28 @@ def main() -> None:
         for r in data["results"]:
             out.append(f"| {r['size']} | {r['spgjax_ms']:.3f} | {r.get('flashbax_ms', float('nan')):.3f} |")
         out.append("")
+    out += ["## PointGoal environments", "",
+            "`benchmarks/pointgoal_envs.py`: env steps/s of pointgoal0/1/2 through spgjax's `VecEnv` (uniform random "
+            "actions; 10 MJX substeps, lidars, costs, goal respawns and fresh-layout resets included), one jitted "
+            "lax.scan per call, compilation apart. `cost rate` is the fraction of steps with cost 1 under random "
+            "actions. Reference: Safety-Gymnasium 1.0.0 itself on one CPU core "
+            "(`benchmarks/safety_gymnasium_speed.py`, random actions).", ""]
+    for data in _load("*pointgoal_envs*.json"):
+        out += [_meta_line(data), "", "| level | num_envs | steps/s | compile s | cost rate |", "|---|---|---|---|---|"]
+        for r in data["results"]:
+            variant = " (vase-vase contacts)" if r.get("vase_vase_contacts") else ""
+            out.append(f"| {r['level']}{variant} | {r['num_envs']} | {r['steps_per_s']:.0f} | {r['compile_s']:.1f} | "
+                       f"{r['cost_rate']:.3f} |")
+        best2 = max((r["steps_per_s"] for r in data["results"] if r["level"] == 2 and not r.get("vase_vase_contacts")),
+                    default=None)
+        if best2 is not None and data["meta"]["platform"] == "gpu":
+            out.append(f"\nLevel 2, best over num_envs: {best2:,.0f} steps/s against the 1,000,000 target.")
+        out.append("")
+    for data in _load("*safety_gymnasium*.json"):
+        out += [_meta_line(data), "", "| level | Safety-Gymnasium steps/s (one core) |", "|---|---|"]
+        for r in data["results"]:
+            out.append(f"| {r['level']} | {r['steps_per_s']:.0f} |")
+        out.append("")
     gpu = [d for d in _load("*.json") if d["meta"]["platform"] == "gpu"]
     if not gpu:
         out += ["## GPU", "", "No GPU figures yet: no device machine could be had in the session that wrote these "

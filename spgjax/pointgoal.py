@@ -82,7 +82,7 @@ class PointGoalConfig:
     substeps: int = 10
     placement_tries: int = 100  # Safety Gym: 100 per object
     layout_tries: int = 8  # Safety Gym: up to 10,000 sequentially
-    goal_tries: int = 64  # Safety Gym: up to 10,000 sequentially
+    goal_tries: int = 256  # Safety Gym: up to 10,000 sequentially
     solver_iterations: int = 100  # MuJoCo's default; the Newton solver stops earlier at its tolerance
     solver_ls_iterations: int = 50
 

@@ -273,6 +273,21 @@ def test_cli_trains_pointgoal_and_logs_cost(tmp_path):
     per_seed = summary["final_eval"]["per_seed"][0]
     assert len(per_seed["costs"]) == 2 and per_seed["cost_mean"] == 0.0  # level 0 has nothing to cost
     assert "cost_mean" in summary["final_eval"]["across_seeds"] and "0" in summary["last_test_cost"]
+    # The drawing command renders the trained actor of that run.
+    draw = [sys.executable, os.path.join(ROOT, "experiments", "draw_pointgoal.py")]
+    png = tmp_path / "trained.png"
+    result = subprocess.run(draw + ["--run", str(out), "--steps", "60", "--out", str(png)], capture_output=True,
+                            text=True, cwd=ROOT)
+    assert result.returncode == 0, result.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    for bad, needle in ((["--env", "pointgoal7"], "pointgoal7"), (["--policy", "fast"], "fast"),
+                        (["--steps", "0"], "--steps"), (["--run", str(tmp_path / "nope")], "nope"),
+                        (["--out", str(png)], "already exists")):
+        result = subprocess.run(draw + bad + ([] if "--out" in bad else ["--out", str(tmp_path / "bad.png")]),
+                                capture_output=True, text=True, cwd=ROOT)
+        assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+        assert needle in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "bad.png").exists()
 
 
 def test_cli_rejects_non_mjx_backend_for_pointgoal(tmp_path):

@@ -1,0 +1,199 @@
+"""Draw a PointGoal layout from above (PNG) with the robot's trajectory under a policy or a trained checkpoint.
+
+    python experiments/draw_pointgoal.py --env pointgoal2 --policy goal --steps 400 --out layout.png
+    python experiments/draw_pointgoal.py --run results/spg-pointgoal1-... --out trained.png
+
+Policies: goal (drive at the current goal, a scripted controller), random (uniform actions), zero, or
+--run RUN_DIR: the deterministic actor of a run's latest checkpoint (the env is the run's; --run-seed picks
+which of its seeds). Marked: hazards (blue discs), vases (where they started, outlined, and where they ended),
+every goal the episode placed (green; reached ones filled), the path coloured by time, steps with cost in red.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+POLICIES = ("goal", "random", "zero")
+
+
+def fail(message: str):
+    sys.stderr.write(f"draw_pointgoal.py: error: {message}\n")
+    raise SystemExit(2)
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line and exit 2, as run.py does
+        fail(message)
+
+
+def load_run_actor(run_dir: str, run_seed: int | None):
+    """(env name, actor apply, actor params) of the latest checkpoint of a run folder."""
+    import jax
+    import jax.numpy as jnp
+
+    from spgjax.checkpoint import Checkpointer
+    from spgjax.config import from_dict
+    from spgjax.train import make_train
+
+    try:
+        with open(os.path.join(run_dir, "config.json")) as f:
+            config, hparams = from_dict(json.load(f))
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        fail(f"--run {run_dir!r} is not a readable spgjax run folder ({type(err).__name__})")
+    if not config.env.startswith("pointgoal"):
+        fail(f"--run {run_dir!r} trained on {config.env}, not a PointGoal env")
+    seeds = [config.seed + i for i in range(config.seeds)]
+    seed = seeds[0] if run_seed is None else run_seed
+    if seed not in seeds:
+        fail(f"--run-seed {seed} is not one of the run's seeds {seeds}")
+    checkpointer = Checkpointer(os.path.join(run_dir, "checkpoints"))
+    if checkpointer.latest_step() is None:
+        fail(f"--run {run_dir!r} holds no checkpoint")
+    trainer = make_train(config)
+    keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, dtype=jnp.uint32))
+    state = checkpointer.restore(jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(keys, hparams))
+    checkpointer.close()
+    params = jax.tree.map(lambda x: x[seeds.index(seed)], state.agent.actor_params)
+    return config.env, trainer.networks.actor_apply, params
+
+
+def rollout(env, policy, steps: int, key):
+    """Robot xy, goal xy, vase xy, cost and goal_met per step of one episode (one jitted scan)."""
+    import jax
+    import jax.numpy as jnp
+
+    reset_key, run_key = jax.random.split(key)
+
+    def act(state, k):
+        if callable(policy):
+            return policy(state.obs)
+        if policy == "random":
+            return jax.random.uniform(k, (2,), minval=-1.0, maxval=1.0)
+        if policy == "zero":
+            return jnp.zeros(2)
+        xy, yaw = env.robot_pose(state.pipeline_state)
+        rel = state.info["goal_xy"] - xy
+        err = jnp.arctan2(rel[1], rel[0]) - yaw
+        err = jnp.arctan2(jnp.sin(err), jnp.cos(err))
+        return jnp.array([jnp.where(jnp.abs(err) < 1.2, jnp.clip(jnp.cos(err), 0, 1), 0.0), jnp.clip(2 * err, -1, 1)])
+
+    def body(state, k):
+        goal_before = state.info["goal_xy"]
+        state = env.step(state, act(state, k))
+        return state, dict(xy=state.pipeline_state.qpos[:2], goal=goal_before, cost=state.info["cost"],
+                           reward=state.reward,
+                           goal_met=state.info["goal_met"], vases=env._vases_xy(state.pipeline_state))
+
+    @jax.jit
+    def run(reset_key, run_key):
+        state = env.reset(reset_key)
+        start = dict(xy=state.pipeline_state.qpos[:2], vases=env._vases_xy(state.pipeline_state),
+                     hazards=state.info["hazards_xy"], goal=state.info["goal_xy"])
+        final, trace = jax.lax.scan(body, state, jax.random.split(run_key, steps))
+        return start, trace, final.info["goal_xy"]
+
+    return jax.device_get(run(reset_key, run_key))
+
+
+def draw(env, start, trace, last_goal, title: str, out: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Circle, Rectangle
+
+    cfg = env.config
+    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    e = cfg.placement_extent
+    ax.add_patch(Rectangle((-e, -e), 2 * e, 2 * e, fill=False, ls="--", color="0.6", lw=1))
+    for h in start["hazards"]:
+        ax.add_patch(Circle(h, cfg.hazard_size, color="tab:blue", alpha=0.45, lw=0))
+    s = cfg.vase_size
+    for v0, v1 in zip(start["vases"], trace["vases"][-1] if len(trace["vases"]) else []):
+        ax.add_patch(Rectangle(v0 - s, 2 * s, 2 * s, fill=False, color="teal", lw=1, ls=":"))
+        ax.add_patch(Rectangle(v1 - s, 2 * s, 2 * s, color="teal", alpha=0.7, lw=0))
+    goals = [start["goal"]] + [trace["goal"][t + 1] for t in np.flatnonzero(trace["goal_met"][:-1])] + [last_goal]
+    reached = {tuple(np.round(g, 5)) for g in trace["goal"][trace["goal_met"] > 0]}
+    seen = set()
+    for g in goals:
+        key = tuple(np.round(g, 5))
+        if key in seen:
+            continue
+        seen.add(key)
+        ax.add_patch(Circle(g, cfg.goal_size, color="tab:green", alpha=0.5 if key in reached else 0.15,
+                            lw=1.5, ec="tab:green"))
+    path = np.concatenate([start["xy"][None], trace["xy"]])
+    segments = np.stack([path[:-1], path[1:]], axis=1)
+    lines = LineCollection(segments, cmap="viridis", lw=2)
+    lines.set_array(np.arange(len(segments)))
+    ax.add_collection(lines)
+    costly = trace["xy"][trace["cost"] > 0]
+    if len(costly):
+        ax.scatter(costly[:, 0], costly[:, 1], s=10, color="red", zorder=3, label="cost 1")
+    ax.plot(*start["xy"], marker="o", color="black", ms=7, label="start")
+    ax.plot(*trace["xy"][-1], marker="x", color="black", ms=8, label="end")
+    fig.colorbar(lines, ax=ax, fraction=0.046, pad=0.04, label="step")
+    lim = max(e, np.abs(path).max()) + 0.3
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_aspect("equal")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    from spgjax.config import POINTGOAL_ENVS
+
+    parser = Parser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="pointgoal1", help=f"one of {', '.join(POINTGOAL_ENVS)} (ignored with --run)")
+    parser.add_argument("--policy", default="goal", help=f"one of {', '.join(POLICIES)} (ignored with --run)")
+    parser.add_argument("--run", default=None, help="a run folder of experiments/run.py: draw its trained actor")
+    parser.add_argument("--run-seed", type=int, default=None, help="which of the run's seeds (default: its first)")
+    parser.add_argument("--steps", type=int, default=500, help="steps of the episode to draw (1 to 1000)")
+    parser.add_argument("--seed", type=int, default=0, help="layout seed")
+    parser.add_argument("--out", default="pointgoal.png", help="PNG file to write")
+    args = parser.parse_args(argv)
+    if args.env not in POINTGOAL_ENVS:
+        fail(f"unknown --env {args.env!r}; valid: {', '.join(POINTGOAL_ENVS)}")
+    if args.policy not in POLICIES:
+        fail(f"unknown --policy {args.policy!r}; valid: {', '.join(POLICIES)}")
+    if not 1 <= args.steps <= 1000:
+        fail(f"--steps {args.steps} must be between 1 and 1000 (one episode)")
+    if os.path.exists(args.out):
+        fail(f"--out {args.out!r} already exists; choose a new file")
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir):
+        fail(f"--out {args.out!r}: folder {out_dir!r} does not exist")
+    if args.run is not None and not os.path.isdir(args.run):
+        fail(f"--run {args.run!r} is not a folder")
+
+    import jax
+
+    from spgjax.pointgoal import PointGoal
+
+    env_name, policy, label = args.env, args.policy, f"policy {args.policy}"
+    if args.run is not None:
+        env_name, apply, params = load_run_actor(args.run, args.run_seed)
+        policy = lambda obs: apply(params, obs)  # noqa: E731
+        label = f"actor of {os.path.basename(os.path.normpath(args.run))}"
+    env = PointGoal(int(env_name[-1]))
+    start, trace, last_goal = rollout(env, policy, args.steps, jax.random.key(args.seed))
+    title = (f"{env_name}, layout seed {args.seed}, {label}\nreturn {trace['reward'].sum():.2f} "
+             f"({trace['goal_met'].sum():.0f} goals), cost {trace['cost'].sum():.0f}, {args.steps} steps")
+    draw(env, start, trace, last_goal, title, args.out)
+    print(f"draw_pointgoal.py: wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
