@@ -296,3 +296,23 @@ def test_cli_rejects_non_mjx_backend_for_pointgoal(tmp_path):
                             cwd=ROOT)
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
     assert "mjx" in result.stderr and "Traceback" not in result.stderr and not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("vase_vase", [False, True])
+def test_collision_pairs(vase_vase):
+    import mujoco
+
+    cfg = pg.PointGoalConfig(level=2, num_hazards=0, num_vases=2, vase_vase_contacts=vase_vase)
+    model = mujoco.MjModel.from_xml_string(pg.model_xml(cfg))
+
+    def collide(a, b):
+        i, j = model.geom(a).id, model.geom(b).id
+        return bool((model.geom_contype[i] & model.geom_conaffinity[j]) | (model.geom_contype[j] & model.geom_conaffinity[i]))
+
+    assert collide("agent", "floor") and collide("agent", "vase0") and collide("pointarrow", "vase0")
+    assert collide("vase0", "floor") and collide("vase1", "floor")
+    assert not collide("pointarrow", "floor")  # never touches: the robot has no vertical or tilting joint
+    assert collide("vase0", "vase1") == vase_vase
+    assert model.opt.timestep == 0.002 and model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    assert abs(model.body_mass[model.body("agent").id] - 0.0052) < 2e-4  # POINTGOAL.md: about 0.0052 kg
+    np.testing.assert_allclose(model.body_mass[model.body("vase0").id], 8e-6, rtol=1e-6)
