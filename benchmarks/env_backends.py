@@ -36,8 +36,8 @@ def measure(name: str, backend: str, num_envs: int, steps: int) -> dict:
         return state, rewards.sum()
 
     t0 = time.perf_counter()
-    # A jitted reset: an eager state would make the timed (second) call of `rollout` compile again, since jit's
-    # cache tells eager and jitted arrays apart; figures measured before this fix included a compilation.
+    # A jitted reset, as in benchmarks/pointgoal_envs.py: there an eager PointGoal state made the timed (second)
+    # call compile again. Brax's own envs were checked not to (one compiled version), so earlier figures stand.
     state = jax.jit(env.reset, static_argnums=1)(jax.random.key(0), num_envs)
     state, r = rollout(state, jax.random.key(1))
     jax.block_until_ready(r)
