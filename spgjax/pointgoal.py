@@ -264,8 +264,7 @@ def respawn_goal(key: jax.Array, cfg: PointGoalConfig, agent_xy: jax.Array, haza
                  vases_xy: jax.Array) -> tuple[jax.Array, jax.Array]:
     """A new goal clear of the robot's current position, the hazards and the vases' current positions."""
     placed = jnp.concatenate([agent_xy[None], hazards_xy, vases_xy], axis=0)
-    keep = jnp.asarray(np.array([cfg.robot_keepout] + [cfg.hazard_keepout] * cfg.num_hazards
-                                + [cfg.vase_keepout] * cfg.num_vases, np.float32))
+    keep = jnp.asarray(np.delete(_keepouts(cfg), 1))  # every object's keepout but the goal's
     e = cfg.placement_extent
     return _first_valid(key, -e + cfg.goal_keepout, e - cfg.goal_keepout, cfg.goal_tries, placed, keep,
                         cfg.goal_keepout)
