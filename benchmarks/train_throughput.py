@@ -5,7 +5,12 @@ Measures what experiments/run.py runs: jit(vmap(chunk)) over seeds, each chunk `
 chunk is not timed. Writes raw JSON and prints a table with the device, jax version and date.
 
     python benchmarks/train_throughput.py --out benchmarks/results/cpu_throughput.json           # CPU
-    python benchmarks/train_throughput.py --seeds 1 8 64 --chunks 3 --out $OUT/gpu.json          # GPU
+    python benchmarks/train_throughput.py --envs halfcheetah hopper --seeds 1 8 64 256 \
+        --num-envs 1 16 128 1024 --out $OUT/gpu_throughput.json                                 # GPU
+
+Settings: for each algo and env, the vmapped seed sweep at the first --num-envs, then the num_envs sweep
+(at a fixed replay ratio, --updates-per-step) at the first --seeds. Memory: XLA's analysis of the compiled
+chunk, and on a GPU the device's peak so far.
 """
 
 from __future__ import annotations
@@ -23,60 +28,113 @@ from common import run_meta, write_results  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from spgjax import make_train, resolve  # noqa: E402
+from spgjax.config import resolve_backend  # noqa: E402
 
 
-def measure(algo: str, env: str, seeds: int, chunks: int, eval_every: int, num_envs: int) -> dict:
+def memory(compiled) -> dict:
+    """The compiled chunk's own memory (XLA's analysis: arguments, outputs, temporaries) and, where the
+    runtime reports it (GPU), the device's peak so far in this process."""
+    out = {}
+    try:
+        analysis = compiled.memory_analysis()
+        out.update(argument_mb=analysis.argument_size_in_bytes / 2**20, output_mb=analysis.output_size_in_bytes / 2**20,
+                   temp_mb=analysis.temp_size_in_bytes / 2**20)
+    except Exception:  # noqa: BLE001 - not every backend implements it; the benchmark goes on without
+        pass
+    stats = jax.devices()[0].memory_stats() or {}
+    if "peak_bytes_in_use" in stats:
+        out["device_peak_mb"] = stats["peak_bytes_in_use"] / 2**20
+    return out
+
+
+def chunk_steps(eval_every: int, num_envs: int) -> int:
+    """eval_every rounded up to a multiple of num_envs (one chunk is a whole number of iterations)."""
+    return -(-eval_every // num_envs) * num_envs
+
+
+def make_spgjax(algo: str, env: str, seeds: int, eval_every: int, num_envs: int, updates_per_step: float,
+                **overrides):
+    """(compiled chunk, initial state, config) of spgjax's training loop, as experiments/run.py builds it."""
+    eval_every = chunk_steps(eval_every, num_envs)
     # warmup_steps = eval_every: the untimed first chunk is the warm-up, every timed chunk updates.
-    steps = eval_every * (chunks + 1)
-    config, hparams = resolve(dict(algo=algo, env=env, steps=steps, eval_every=eval_every, warmup_steps=eval_every,
-                                   num_envs=num_envs, seeds=seeds, buffer_size=steps))
+    config, hparams = resolve(dict(algo=algo, env=env, steps=eval_every * 2, eval_every=eval_every,
+                                   warmup_steps=eval_every, num_envs=num_envs, seeds=seeds,
+                                   updates_per_step=updates_per_step, buffer_size=max(eval_every * 8, 100_000),
+                                   **overrides))
     trainer = make_train(config, seed_axis="seed")
     keys = jax.vmap(jax.random.key)(jnp.arange(seeds, dtype=jnp.uint32))
-    t0 = time.perf_counter()
     state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(keys, hparams)
     chunk = jax.jit(jax.vmap(trainer.chunk, axis_name="seed"), donate_argnums=0).lower(state).compile()
-    compile_s = time.perf_counter() - t0
+    return chunk, state, config
+
+
+def time_chunks(chunk, state, chunks: int) -> tuple[float, list[float]]:
+    """Runs the warm-up chunk untimed, then ``chunks`` timed ones; (median seconds, all times)."""
     state, m = chunk(state)
-    jax.block_until_ready(m)
+    jax.block_until_ready((state, m))
     times = []
     for _ in range(chunks):
         t = time.perf_counter()
         state, m = chunk(state)
-        jax.block_until_ready(m)
+        jax.block_until_ready((state, m))
         times.append(time.perf_counter() - t)
-    median = sorted(times)[len(times) // 2]
-    return dict(algo=algo, env=env, seeds=seeds, num_envs=num_envs, eval_every=eval_every,
-                batch_size=config.batch_size, updates_per_step=config.updates_per_step,
+    return sorted(times)[len(times) // 2], times
+
+
+def measure(algo: str, env: str, seeds: int, chunks: int, eval_every: int, num_envs: int,
+            updates_per_step: float = 1.0) -> dict:
+    t0 = time.perf_counter()
+    chunk, state, config = make_spgjax(algo, env, seeds, eval_every, num_envs, updates_per_step)
+    compile_s = time.perf_counter() - t0
+    median, times = time_chunks(chunk, state, chunks)
+    steps = config.eval_every
+    return dict(impl="spgjax", algo=algo, env=env, backend=resolve_backend(env, config.backend), seeds=seeds, num_envs=num_envs,
+                eval_every=steps, batch_size=config.batch_size, updates_per_step=config.updates_per_step,
                 actor_hidden=list(config.actor_hidden), compile_s=compile_s, chunk_s=times,
-                steps_per_s_per_seed=eval_every / median, steps_per_s_total=seeds * eval_every / median)
+                steps_per_s_per_seed=steps / median, steps_per_s_total=seeds * steps / median, **memory(chunk))
+
+
+def settings(algos, envs, seeds, num_envs) -> list[tuple[str, str, int, int]]:
+    """The seed sweep at the first num_envs, then the num_envs sweep at the first seed count (not the product)."""
+    out = []
+    for algo in algos:
+        for env in envs:
+            out += [(algo, env, s, num_envs[0]) for s in seeds]
+            out += [(algo, env, seeds[0], n) for n in num_envs[1:]]
+    return out
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--algos", nargs="+", default=["ddpg", "td3"])
-    parser.add_argument("--env", default="halfcheetah")
-    parser.add_argument("--seeds", nargs="+", type=int, default=[1, 8])
-    parser.add_argument("--num-envs", type=int, default=1)
+    parser.add_argument("--algos", nargs="+", default=["td3", "spg"])
+    parser.add_argument("--envs", nargs="+", default=["halfcheetah"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[1, 8],
+                        help="vmapped seed counts, swept at the first --num-envs")
+    parser.add_argument("--num-envs", nargs="+", type=int, default=[1],
+                        help="envs per seed, swept at the first --seeds")
+    parser.add_argument("--updates-per-step", type=float, default=1.0,
+                        help="replay ratio (gradient updates per env step), fixed across the num_envs sweep")
     parser.add_argument("--chunks", type=int, default=2, help="timed chunks per setting (median reported)")
-    parser.add_argument("--eval-every", type=int, default=5000)
-    parser.add_argument("--out", default=None, help="JSON file to write")
+    parser.add_argument("--eval-every", type=int, default=5000,
+                        help="env steps per chunk (rounded up to a multiple of num_envs)")
+    parser.add_argument("--out", default=None, help="JSON file to write (rewritten after every row)")
     args = parser.parse_args()
     meta = run_meta()
     results = []
-    for algo in args.algos:
-        for seeds in args.seeds:
-            r = measure(algo, args.env, seeds, args.chunks, args.eval_every, args.num_envs)
-            results.append(r)
-            print(f"{algo:5s} seeds {seeds:4d}: {r['steps_per_s_total']:10.0f} steps/s total, "
-                  f"{r['steps_per_s_per_seed']:8.0f} per seed (compile {r['compile_s']:.1f}s)", flush=True)
-    write_results(args.out, meta, results)
-    print(f"\n{meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['date']}: {args.env}, "
-          f"num_envs {args.num_envs}, eval every {args.eval_every}")
-    print("| algo | seeds | steps/s total | steps/s per seed | compile s |")
-    print("|---|---|---|---|---|")
+    for algo, env, seeds, num_envs in settings(args.algos, args.envs, args.seeds, args.num_envs):
+        r = measure(algo, env, seeds, args.chunks, args.eval_every, num_envs, args.updates_per_step)
+        results.append(r)
+        write_results(args.out, meta, results)
+        print(f"{algo:5s} {env:12s} seeds {seeds:4d} envs {num_envs:5d}: {r['steps_per_s_total']:10.0f} steps/s total, "
+              f"{r['steps_per_s_per_seed']:8.0f} per seed (compile {r['compile_s']:.1f}s, "
+              f"temp {r.get('temp_mb', float('nan')):.0f} MB)", flush=True)
+    print(f"\n{meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['date']}: "
+          f"replay ratio {args.updates_per_step}, eval every {args.eval_every}")
+    print("| algo | env | seeds | num_envs | steps/s total | steps/s per seed | compile s |")
+    print("|---|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r['algo']} | {r['seeds']} | {r['steps_per_s_total']:.0f} | {r['steps_per_s_per_seed']:.0f} | "
-              f"{r['compile_s']:.1f} |")
+        print(f"| {r['algo']} | {r['env']} | {r['seeds']} | {r['num_envs']} | {r['steps_per_s_total']:.0f} | "
+              f"{r['steps_per_s_per_seed']:.0f} | {r['compile_s']:.1f} |")
 
 
 if __name__ == "__main__":

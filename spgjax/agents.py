@@ -91,7 +91,7 @@ def dpg_actor_loss(networks: Networks) -> ActorLoss:
 
 
 def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_critic: str = "q1",
-                   regularised: bool = False, normalizer: str = "q_astar") -> ActorLoss:
+                   regularised: bool = False, normalizer: str = "q_astar", unroll: bool = False) -> ActorLoss:
     """SPG's actor objective: regress mu(s) onto the searched a* (eq. 4.3), or SPGR's (eq. 7.1 and 7.2).
 
         SPG:   min_theta  mean_i ||mu(s_i) - a*_i||^2
@@ -116,7 +116,7 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
                                  num_updates.astype(jnp.float32))
         noise = jax.random.normal(key, (policy.shape[0], num_samples, policy.shape[1]))
         found = jax.vmap(lambda obs, mu, stored, eps: spg_search(
-            q_for_state(search_critic_params, obs), mu, stored, eps, sigma2, rounds))(
+            q_for_state(search_critic_params, obs), mu, stored, eps, sigma2, rounds, unroll))(
             batch.obs, policy, batch.action, noise)
         target = jax.lax.stop_gradient(found.action)
         regression = jnp.mean(jnp.sum(jnp.square(policy - target), axis=-1))
@@ -143,11 +143,13 @@ def make_spec(config: TrainConfig, networks: Networks) -> AlgoSpec:
     if algo == "spg":
         # SPG-OffGE: DDPG's critic target with mu'(s') (eq. 4.2). The reference code used the action searched
         # for s at s' (Q'(s', a*(s))) and left the actor target unused (SPEC section 6).
-        loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic)
+        loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
+                              unroll=config.search_unroll)
         return AlgoSpec(algo, loss, target_smoothing=False, policy_delay=delay)
     if algo in ("spg-td3", "spgr-td3"):
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
-                              regularised=algo == "spgr-td3", normalizer=config.spgr_normalizer)
+                              regularised=algo == "spgr-td3", normalizer=config.spgr_normalizer,
+                              unroll=config.search_unroll)
         return AlgoSpec(algo, loss, target_smoothing=True, policy_delay=delay)
     raise ValueError(f"unknown algo {algo!r}")
 

@@ -36,7 +36,7 @@ def search_rounds(mode: str, num_samples: int, chunks: int) -> int:
 
 
 def spg_search(q_fn: Callable[[jax.Array], jax.Array], policy_action: jax.Array, stored_action: jax.Array,
-               noise: jax.Array, sigma2: jax.Array, rounds: int) -> SearchResult:
+               noise: jax.Array, sigma2: jax.Array, rounds: int, unroll: bool = False) -> SearchResult:
     """Best action found around mu(s) by Gaussian perturbation, scored by the critic (thesis Alg. 4).
 
         best <- mu(s);  if Q(s, a_buf) > Q(s, best): best <- a_buf
@@ -56,6 +56,8 @@ def spg_search(q_fn: Callable[[jax.Array], jax.Array], policy_action: jax.Array,
       noise: standard normal draws, [M, A]; M must be a multiple of ``rounds``.
       sigma2: the search variance, scalar.
       rounds: K, a static int.
+      unroll: unroll the K rounds into straight-line code (same result). On a GPU each iteration of a rolled
+        loop is a separate kernel sequence behind a loop condition; unrolled, XLA can fuse across rounds.
     """
     chex.assert_rank([policy_action, stored_action, noise, sigma2], [1, 1, 2, 0])
     chex.assert_equal_shape([policy_action, stored_action])
@@ -78,7 +80,7 @@ def spg_search(q_fn: Callable[[jax.Array], jax.Array], policy_action: jax.Array,
         better = q_candidates[j] > q_best
         return (jnp.where(better, candidates[j], best), jnp.where(better, q_candidates[j], q_best)), None
 
-    (best, q_best), _ = jax.lax.scan(round_, (best, q_best), noise)
+    (best, q_best), _ = jax.lax.scan(round_, (best, q_best), noise, unroll=bool(unroll))
     return SearchResult(action=best, improved=q_best > q_start, q_start=q_start, q_best=q_best)
 
 

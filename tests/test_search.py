@@ -49,8 +49,9 @@ def _batch(key, batch=64, m=8):
     return obs, mu, stored, noise
 
 
-def _search(obs, mu, stored, noise, sigma2, rounds):
-    return jax.vmap(lambda o, m, s, n: spg_search(q_jax(o), m, s, n, jnp.float32(sigma2), rounds))(obs, mu, stored, noise)
+def _search(obs, mu, stored, noise, sigma2, rounds, unroll=False):
+    return jax.vmap(lambda o, m, s, n: spg_search(q_jax(o), m, s, n, jnp.float32(sigma2), rounds, unroll))(
+        obs, mu, stored, noise)
 
 
 def test_sequential_equals_numpy_loop():
@@ -60,6 +61,17 @@ def test_sequential_equals_numpy_loop():
         best, improved = numpy_sequential(*(np.asarray(x[i]) for x in (obs, mu, stored, noise)), 0.3)
         np.testing.assert_allclose(result.action[i], best, atol=1e-6)
         assert bool(result.improved[i]) == bool(improved)
+
+
+@pytest.mark.parametrize("rounds", [8, 2])
+def test_unrolled_rounds_equal_rolled(rounds):
+    obs, mu, stored, noise = _batch(jax.random.key(5))
+    rolled = jax.jit(lambda *a: _search(*a, 0.3, rounds))(obs, mu, stored, noise)
+    unrolled = jax.jit(lambda *a: _search(*a, 0.3, rounds, unroll=True))(obs, mu, stored, noise)
+    np.testing.assert_allclose(unrolled.action, rolled.action, atol=1e-6)
+    np.testing.assert_array_equal(unrolled.improved, rolled.improved)
+    # Not a vacuous comparison: the search moved most rows.
+    assert float(jnp.mean(rolled.improved)) > 0.5
 
 
 @pytest.mark.parametrize("rounds", [8, 1, 2, 4])

@@ -1,0 +1,224 @@
+"""Cost of one jitted gradient update (and of the SPG search alone) against M and the batch size.
+
+The update is spgjax's own (``agents.make_update``), with the thesis' networks per algorithm
+(``config.ALGO_DEFAULTS``: DDPG and SPG 400-300, TD3, SPG+TD3 and SPGR+TD3 256-256 with twin critics) on
+halfcheetah-sized inputs. Each timed call is one jitted ``lax.scan`` of ``--updates-per-call`` updates on a
+fixed batch (replay sampling apart), the agent state donated; the figure is the median call time over
+``--repeats`` calls (each synchronised with block_until_ready) divided by the updates per call. An even count
+keeps TD3's delayed actor step at its average share. Compilation is timed apart.
+
+Variants: ddpg, td3, spg-sequential (and -unrolled: its rounds unrolled), spg-parallel, spg-chunked (K = 2),
+spg-td3, spgr-td3 (sequential search, the thesis' form), and search-{sequential,sequential-unrolled,parallel,
+chunked}: ``spg_search`` vmapped across the batch with SPG's critic, nothing else.
+
+    python benchmarks/update_step.py --quick --out benchmarks/results/cpu_update_step.json   # CPU, minutes
+    python benchmarks/update_step.py --out $OUT/gpu_update_step.json                          # GPU, full grid
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+from common import run_meta, write_results  # noqa: E402
+
+from spgjax import resolve  # noqa: E402
+from spgjax.agents import init_agent, make_spec, make_update  # noqa: E402
+from spgjax.networks import make_networks  # noqa: E402
+from spgjax.replay import Transition  # noqa: E402
+from spgjax.search import search_rounds, spg_search  # noqa: E402
+from spgjax.train import hparams_to_arrays  # noqa: E402
+
+OBS_SIZE, ACTION_SIZE = 18, 6  # brax halfcheetah
+# name -> (algo, search mode, unrolled search rounds, the search alone)
+VARIANTS = {
+    "ddpg": ("ddpg", "sequential", False, False),
+    "td3": ("td3", "sequential", False, False),
+    "spg-sequential": ("spg", "sequential", False, False),
+    "spg-sequential-unrolled": ("spg", "sequential", True, False),
+    "spg-parallel": ("spg", "parallel", False, False),
+    "spg-chunked": ("spg", "chunked", False, False),
+    "spg-td3": ("spg-td3", "sequential", False, False),
+    "spgr-td3": ("spgr-td3", "sequential", False, False),
+    "search-sequential": ("spg", "sequential", False, True),
+    "search-sequential-unrolled": ("spg", "sequential", True, True),
+    "search-parallel": ("spg", "parallel", False, True),
+    "search-chunked": ("spg", "chunked", False, True),
+}
+SEARCH_VARIANTS = tuple(v for v, spec in VARIANTS.items() if spec[3])
+SAMPLES = (1, 2, 4, 8, 12, 16, 32, 64)
+BATCHES = (64, 128, 256, 1024, 4096)
+
+
+def variant_config(variant: str, num_samples: int, batch: int):
+    """(TrainConfig, HParams) of a variant: its algorithm's thesis defaults, M and the batch overridden."""
+    algo, search, unroll, _ = VARIANTS[variant]
+    # Chunked: K = 2 rounds where M allows it (M = 1 has one round).
+    rounds = 2 if num_samples % 2 == 0 else 1
+    return resolve(dict(algo=algo, search=search, spg_samples=num_samples, search_rounds=rounds, search_unroll=unroll,
+                        batch_size=batch,
+                        warmup_steps=max(batch, 10_000), buffer_size=max(batch, 1_000_000)))
+
+
+def random_batch(key: jax.Array, batch: int) -> Transition:
+    obs_key, action_key, reward_key, next_key = jax.random.split(key, 4)
+    return Transition(obs=jax.random.normal(obs_key, (batch, OBS_SIZE)),
+                      action=jax.random.uniform(action_key, (batch, ACTION_SIZE), minval=-1, maxval=1),
+                      reward=jax.random.normal(reward_key, (batch,)),
+                      next_obs=jax.random.normal(next_key, (batch, OBS_SIZE)),
+                      terminated=jnp.zeros((batch,)))
+
+
+def build(variant: str, num_samples: int, batch: int, updates_per_call: int):
+    """(jitted step function, its initial carry): one call runs ``updates_per_call`` updates or searches."""
+    config, hparams = variant_config(variant, num_samples, batch)
+    networks = make_networks(OBS_SIZE, ACTION_SIZE, config.actor_hidden, config.critic_hidden,
+                             config.critic_action_layer, config.num_critics)
+    agent_key, batch_key, run_key = jax.random.split(jax.random.key(0), 3)
+    hp = hparams_to_arrays(hparams)
+    agent = init_agent(agent_key, networks, hp.actor_lr, hp.critic_lr)
+    data = random_batch(batch_key, batch)
+
+    if VARIANTS[variant][3]:
+        rounds = search_rounds(config.search, config.spg_samples, config.search_rounds)
+
+        def one(carry, key):
+            total = carry
+            policy = networks.actor_apply(agent.actor_params, data.obs)
+            noise = jax.random.normal(key, (batch, num_samples, ACTION_SIZE))
+
+            def search(obs, mu, stored, eps):
+                def q(actions):
+                    return networks.critic_apply(agent.critic_params, jnp.broadcast_to(obs, actions.shape[:-1] + obs.shape),
+                                                 actions)[0]
+                return spg_search(q, mu, stored, eps, hp.sigma2_start, rounds, config.search_unroll)
+
+            found = jax.vmap(search)(data.obs, policy, data.action, noise)
+            # Summed into the carry so that nothing of the search is dead code.
+            return total + jnp.sum(found.action) + jnp.sum(found.q_best), None
+
+        carry = jnp.float32(0.0)
+    else:
+        update = make_update(make_spec(config, networks), networks)
+        weights = jnp.ones((batch,))
+
+        def one(carry, key):
+            agent, _, _ = update(carry, data, weights, hp, key)
+            return agent, None
+
+        # Distinct buffers: the target networks start as the same arrays as the online ones, and a buffer
+        # cannot be donated twice.
+        carry = jax.tree.map(jnp.copy, agent)
+
+    def step(carry, key):
+        keys = jax.random.split(key, updates_per_call)
+        carry, _ = jax.lax.scan(one, carry, keys)
+        return carry
+
+    return jax.jit(step, donate_argnums=0), carry, run_key, config
+
+
+def measure(variant: str, num_samples: int, batch: int, updates_per_call: int, repeats: int) -> dict:
+    step, carry, key, config = build(variant, num_samples, batch, updates_per_call)
+    keys = jax.random.split(key, repeats + 1)
+    t0 = time.perf_counter()
+    compiled = step.lower(carry, keys[0]).compile()
+    compile_s = time.perf_counter() - t0
+    carry = compiled(carry, keys[0])  # first run: allocation and autotuning, untimed
+    jax.block_until_ready(carry)
+    times = []
+    for i in range(repeats):
+        t = time.perf_counter()
+        carry = compiled(carry, keys[i + 1])
+        jax.block_until_ready(carry)
+        times.append(time.perf_counter() - t)
+    times.sort()
+    median = times[len(times) // 2]
+    return dict(variant=variant, num_samples=num_samples, batch=batch, updates_per_call=updates_per_call,
+                repeats=repeats, networks=f"{'-'.join(map(str, config.actor_hidden))}",
+                num_critics=config.num_critics, search=config.search, unrolled=config.search_unroll,
+                median_us=1e6 * median / updates_per_call, p10_us=1e6 * times[len(times) // 10] / updates_per_call,
+                p90_us=1e6 * times[(9 * len(times)) // 10] / updates_per_call, compile_s=compile_s)
+
+
+def grid(quick: bool, variants: list[str], samples: list[int], batches: list[int]) -> list[tuple[str, int, int]]:
+    """(variant, M, batch) settings. M is 0 for DDPG and TD3 (no search).
+
+    The full grid is every SPG variant at every M and batch. ``--quick`` (CPU): every variant at M = 8 over the
+    batches, and the M sweep at batch 64 for spg-sequential, spg-parallel and the searches.
+    """
+    settings = []
+    for variant in variants:
+        if variant in ("ddpg", "td3"):
+            settings += [(variant, 0, b) for b in batches]
+            continue
+        for b in batches:
+            for m in samples:
+                if quick and not (m == 8 or (b == batches[0] and variant in (
+                        "spg-sequential", "spg-sequential-unrolled", "spg-parallel", *SEARCH_VARIANTS))):
+                    continue
+                settings.append((variant, m, b))
+    return settings
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--samples", nargs="+", type=int, default=list(SAMPLES), help="values of M")
+    parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
+    parser.add_argument("--quick", action="store_true", help="CPU mode: M = 8 everywhere, the M sweep at one batch")
+    parser.add_argument("--updates-per-call", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--out", default=None, help="JSON file to write (rewritten after every row)")
+    args = parser.parse_args()
+    if args.updates_per_call < 1 or args.repeats < 1 or min(args.samples) < 1 or min(args.batches) < 1:
+        parser.error("--updates-per-call, --repeats, --samples and --batches must be positive")
+    meta = run_meta(obs_size=OBS_SIZE, action_size=ACTION_SIZE)
+    results = []
+    for variant, m, b in grid(args.quick, args.variants, args.samples, args.batches):
+        r = measure(variant, max(m, 1), b, args.updates_per_call, args.repeats)
+        r["num_samples"] = m
+        results.append(r)
+        write_results(args.out, meta, results)
+        print(f"{variant:18s} M {m:3d} batch {b:5d}: {r['median_us']:9.1f} us/update "
+              f"(p10 {r['p10_us']:.1f}, p90 {r['p90_us']:.1f}; compile {r['compile_s']:.1f}s)", flush=True)
+    print(f"\n{meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['date']}")
+    for line in ratio_lines(results):
+        print(line)
+
+
+def lookup(results: list[dict], variant: str, m: int, batch: int) -> float | None:
+    for r in results:
+        if r["variant"] == variant and r["num_samples"] == m and r["batch"] == batch:
+            return r["median_us"]
+    return None
+
+
+def ratio_lines(results: list[dict]) -> list[str]:
+    """The thesis comparisons, per batch: SPG / DDPG at M = 8 (Table 7.8) and M = 16 / M = 8 (Table 7.1)."""
+    lines = []
+    for b in sorted({r["batch"] for r in results}):
+        ddpg = lookup(results, "ddpg", 0, b)
+        parts = []
+        for mode in ("sequential", "sequential-unrolled", "parallel", "chunked"):
+            spg = lookup(results, f"spg-{mode}", 8, b)
+            if ddpg and spg:
+                parts.append(f"spg-{mode}/ddpg at M=8: {spg / ddpg:.2f}x")
+        for mode in ("sequential", "sequential-unrolled", "parallel"):
+            m8, m16 = lookup(results, f"spg-{mode}", 8, b), lookup(results, f"spg-{mode}", 16, b)
+            if m8 and m16:
+                parts.append(f"spg-{mode} M=16/M=8: {m16 / m8:.2f}x")
+        if parts:
+            lines.append(f"batch {b}: " + "; ".join(parts))
+    return lines
+
+
+if __name__ == "__main__":
+    main()
