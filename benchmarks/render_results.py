@@ -6,17 +6,95 @@ import glob
 import json
 import os
 
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
 HERE = os.path.dirname(os.path.abspath(__file__))
+PLOTS = os.path.join(HERE, "plots")
+
+# The issue-5 targets on the GPU, at the thesis' SPG batch (64): (label, numerator, denominator, bound).
+UPDATE_TARGETS = (
+    ("SPG sequential / DDPG at M = 8", ("spg-sequential", 8), ("ddpg", 0), 1.3),
+    ("SPG sequential, unrolled / DDPG at M = 8", ("spg-sequential-unrolled", 8), ("ddpg", 0), 1.3),
+    ("SPG parallel / DDPG at M = 8", ("spg-parallel", 8), ("ddpg", 0), 1.1),
+    ("SPG parallel, M = 16 / M = 8", ("spg-parallel", 16), ("spg-parallel", 8), 1.05),
+    ("SPG sequential, M = 16 / M = 8 (thesis Table 7.1: fps -31%, 1.45x)", ("spg-sequential", 16),
+     ("spg-sequential", 8), None),
+)
 
 
 def _load(pattern: str) -> list[dict]:
     return [json.load(open(p)) | {"file": os.path.relpath(p, HERE)} for p in sorted(glob.glob(os.path.join(HERE, "results", pattern)))]
 
 
+def _mb(row: dict, key: str) -> str:
+    return f"{row[key]:.0f}" if key in row else "-"
+
+
 def _meta_line(data: dict) -> str:
     m = data["meta"]
     return (f"Device: **{m['device']}** ({m['platform']}, {m.get('cpu_count', '?')} host cores), jax {m['jax']}, "
             f"{m['date']}. Command: `{m['command']}`. Raw: `{data['file']}`.")
+
+
+def _us(results: list[dict], variant: str, m: int, batch: int) -> float | None:
+    for r in results:
+        if r["variant"] == variant and r["num_samples"] == m and r["batch"] == batch:
+            return r["median_us"]
+    return None
+
+
+def update_step_section(data: dict) -> list[str]:
+    results, stem = data["results"], os.path.splitext(os.path.basename(data["file"]))[0]
+    out = [_meta_line(data), ""]
+    variants = list(dict.fromkeys(r["variant"] for r in results))
+    samples = sorted({r["num_samples"] for r in results if r["num_samples"]})
+    out += ["Median microseconds per update (search variants: per search of the whole batch), by M:", "",
+            "| variant | batch | " + " | ".join(f"M={m}" if m else "-" for m in [0] + samples) + " |",
+            "|---|---|" + "---|" * (len(samples) + 1)]
+    for v in variants:
+        for b in sorted({r["batch"] for r in results if r["variant"] == v}):
+            cells = [_us(results, v, m, b) for m in [0] + samples]
+            out.append(f"| {v} | {b} | " + " | ".join("" if c is None else f"{c:.0f}" for c in cells) + " |")
+    out += ["", "Ratios (update time, so 1.78x is the thesis' 55% of DDPG's fps):", "",
+            "| comparison | batch | ratio | target | met |", "|---|---|---|---|---|"]
+    gpu = data["meta"]["platform"] == "gpu"
+    for label, (nv, nm), (dv, dm), bound in UPDATE_TARGETS:
+        for b in sorted({r["batch"] for r in results}):
+            num, den = _us(results, nv, nm, b), _us(results, dv, dm, b)
+            if num and den:
+                ratio = num / den
+                met = "-" if bound is None or not gpu else ("yes" if ratio <= bound else "no")
+                out.append(f"| {label} | {b} | {ratio:.2f}x | {'-' if bound is None else f'<= {bound}x'} | {met} |")
+    out.append("")
+    os.makedirs(PLOTS, exist_ok=True)
+    fig, (ax_m, ax_b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    sweep_batch = min(r["batch"] for r in results)
+    for v in variants:
+        pts = sorted((r["num_samples"], r["median_us"]) for r in results
+                     if r["variant"] == v and r["batch"] == sweep_batch and r["num_samples"])
+        if len(pts) > 1:
+            ax_m.plot(*zip(*pts), marker="o", label=v)
+        pts = sorted((r["batch"], r["median_us"]) for r in results
+                     if r["variant"] == v and r["num_samples"] in (0, 8))
+        if len(pts) > 1:
+            ax_b.plot(*zip(*pts), marker="o", label=v)
+    ax_m.set(xscale="log", yscale="log", xlabel="M (candidates per state)", ylabel="us per update",
+             title=f"cost against M, batch {sweep_batch}")
+    ax_b.set(xscale="log", yscale="log", xlabel="batch", ylabel="us per update", title="cost against batch, M = 8")
+    for ax in (ax_m, ax_b):
+        ax.grid(True, which="both", alpha=0.3)
+    ax_b.legend(fontsize=7)
+    m = data["meta"]
+    fig.suptitle(f"{m['device']}, jax {m['jax']}, {m['date']}", fontsize=9)
+    fig.tight_layout()
+    png = os.path.join(PLOTS, f"{stem}.png")
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    out += [f"![update cost]({os.path.relpath(png, HERE)})", ""]
+    return out
 
 
 def main() -> None:
@@ -30,13 +108,38 @@ def main() -> None:
             "Compilation apart; the first chunk (the warm-up) untimed; median of the timed chunks.", ""]
     for data in _load("*throughput*.json"):
         out += [_meta_line(data), "",
-                "| algo | env | seeds | num_envs | batch | networks | steps/s (all seeds) | steps/s per seed | compile s |",
-                "|---|---|---|---|---|---|---|---|---|"]
+                "| algo | env | seeds | num_envs | batch | networks | steps/s (all seeds) | steps/s per seed | compile s "
+                "| chunk temp MB | device peak MB |",
+                "|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in data["results"]:
             out.append(f"| {r['algo']} | {r['env']} | {r['seeds']} | {r['num_envs']} | {r['batch_size']} | "
                        f"{'-'.join(map(str, r['actor_hidden']))} | {r['steps_per_s_total']:.0f} | "
-                       f"{r['steps_per_s_per_seed']:.0f} | {r['compile_s']:.1f} |")
+                       f"{r['steps_per_s_per_seed']:.0f} | {r['compile_s']:.1f} | {_mb(r, 'temp_mb')} | "
+                       f"{_mb(r, 'device_peak_mb')} |")
+        best64 = [r["steps_per_s_total"] for r in data["results"] if r["seeds"] == 64]
+        if best64 and data["meta"]["platform"] == "gpu":
+            out.append(f"\n64 vmapped seeds: best {max(best64):,.0f} aggregate steps/s against the 150,000 target.")
         out.append("")
+    out += ["## spgjax TD3 against Rejax TD3", "",
+            "`benchmarks/rejax_td3.py`: both libraries' compiled TD3 loops in one process on the same Brax env and "
+            "backend, 256-256 ReLU networks, batch 256, one update per env step, chunks of `eval_every` steps each "
+            "ending in one test episode; warm-up chunk untimed, median of the timed chunks; seeds vmapped in both.", ""]
+    for data in _load("*rejax*.json"):
+        out += [_meta_line(data) + f" Rejax {data['meta'].get('rejax', '?')}.", "",
+                "| env | seeds | spgjax steps/s | Rejax steps/s | spgjax / Rejax | compile s (spgjax, Rejax) |",
+                "|---|---|---|---|---|---|"]
+        rows = data["results"]
+        for ours, theirs in zip(rows[0::2], rows[1::2]):
+            out.append(f"| {ours['env']} | {ours['seeds']} | {ours['steps_per_s_total']:.0f} | "
+                       f"{theirs['steps_per_s_total']:.0f} | {theirs['spgjax_over_rejax']:.2f}x | "
+                       f"{ours['compile_s']:.0f}, {theirs['compile_s']:.0f} |")
+        out.append("")
+    out += ["## Update-step cost", "",
+            "`benchmarks/update_step.py`: one jitted gradient update of each algorithm (thesis networks, "
+            "halfcheetah-sized inputs, a fixed batch: replay sampling apart), timed as a jitted lax.scan of several "
+            "updates per call, synchronised, median over many calls; and the SPG search alone.", ""]
+    for data in _load("*update_step*.json"):
+        out += update_step_section(data)
     out += ["## Environment backends", "",
             "`benchmarks/env_backends.py`: env steps/s through spgjax's `VecEnv` (uniform random actions, "
             "auto-reset included), the measurement behind `--backend auto`.", ""]

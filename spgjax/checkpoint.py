@@ -67,7 +67,9 @@ class Checkpointer:
         if step is None:
             raise FileNotFoundError("no checkpoint found")
         like_data = _keys_to_data(like)
-        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), _fill_empty(like_data))
+        # Each array is restored onto the sharding of ``like``'s (a sharded sweep's seeds stay split).
+        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None)),
+                                _fill_empty(like_data))
         data = self._manager.restore(step, args=self._ocp.args.StandardRestore(abstract))
         data = jax.tree.map(lambda d, x: jnp.zeros(x.shape, x.dtype) if _is_empty(x) else d, data, like_data)
         return _data_to_keys(data, like)

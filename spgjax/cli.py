@@ -71,6 +71,15 @@ def build_parser(presets: dict[str, dict[str, Any]] | None = None) -> OneLinePar
     run.add_argument("--resume", default=None, metavar="DIR",
                      help="Continue the run in DIR from its latest checkpoint, with its saved config.json.")
     run.add_argument("--quiet", action="store_true", help="No progress line.")
+    run.add_argument("--devices", type=int, default=None, metavar="N",
+                     help="Devices to shard the vmapped seeds across (spgjax/sharding.py); N must divide --seeds. "
+                          "Default: the largest number of this machine's devices that divides --seeds. Results do "
+                          "not depend on it, so a run may be resumed on another number of devices.")
+    run.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                     help="Several hosts: process 0's address; with --num-processes and --process-id, calls "
+                          "jax.distributed.initialize so the seeds shard across every host's devices.")
+    run.add_argument("--num-processes", type=int, default=None, metavar="N", help="Several hosts: one process per host.")
+    run.add_argument("--process-id", type=int, default=None, metavar="I", help="Several hosts: this process, 0..N-1.")
     run.add_argument("--preset", default=None, metavar="NAME",
                      help="Hyperparameters of a thesis table, under any flag given explicitly; one of: "
                           + ", ".join(sorted(presets or {})) + " (experiments/presets.py).")

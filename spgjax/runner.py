@@ -63,7 +63,23 @@ def _read_rows(path: str) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def _is_writer() -> bool:
+    # Under jax.distributed every process runs this loop; process 0 alone writes the files (orbax's
+    # checkpoints are written by all of them together).
+    import jax
+
+    return jax.process_index() == 0
+
+
+def _write_json(path: str, data: Any) -> None:
+    if _is_writer():
+        with open(path, "w") as f:
+            json.dump(data, f, indent=2)
+
+
 def _write_rows(path: str, rows: list[dict[str, Any]], columns: Sequence[str] = METRIC_COLUMNS) -> None:
+    if not _is_writer():
+        return
     tmp = path + ".tmp"
     with open(tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(columns))
@@ -73,9 +89,20 @@ def _write_rows(path: str, rows: list[dict[str, Any]], columns: Sequence[str] = 
 
 
 def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]
-             ) -> tuple[TrainConfig, HParams, str, bool, bool]:
-    """Parse and check everything before anything is written. Returns (config, hparams, out, resume, quiet)."""
+             ) -> tuple[TrainConfig, HParams, str, bool, bool, int | None, tuple[str, int, int] | None]:
+    """Parse and check everything before anything is written.
+
+    Returns (config, hparams, out, resume, quiet, devices, distributed), where distributed is None or
+    (coordinator address, number of processes, this process' id)."""
     args = build_parser(presets).parse_args(argv)
+    distributed = None
+    given = [args.coordinator is not None, args.num_processes is not None, args.process_id is not None]
+    if any(given):
+        if not all(given):
+            raise ConfigError("--coordinator, --num-processes and --process-id go together (one process per host)")
+        if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
+            raise ConfigError(f"--process-id must be in 0..{args.num_processes - 1} and --num-processes at least 1")
+        distributed = (args.coordinator, args.num_processes, args.process_id)
     overrides = config_overrides(args)
     if args.preset is not None and args.preset not in presets:
         raise ConfigError(f"unknown --preset {args.preset!r}; valid: {', '.join(sorted(presets)) or 'none'}")
@@ -94,84 +121,121 @@ def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]
                               f"{str(err).splitlines()[0] if str(err) else 'no config.json'})")
         if not os.path.isdir(os.path.join(out, "checkpoints")):
             raise ConfigError(f"--resume {out!r} holds no checkpoints/ folder")
-        return config, hparams, out, True, args.quiet
+        return config, hparams, out, True, args.quiet, args.devices, distributed
     config, hparams = resolve(overrides, presets.get(args.preset) if args.preset else None)
     out = args.out or os.path.join("results", f"{config.algo}-{config.env}-{time.strftime('%Y%m%d-%H%M%S')}")
-    if os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
+    # Under jax.distributed only process 0 checks: the others may find the folder it has just begun.
+    first_process = distributed is None or distributed[2] == 0
+    if first_process and os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
         raise ConfigError(f"--out {out!r} already exists and is not empty; choose a new folder, or --resume it")
-    return config, hparams, out, False, args.quiet
+    return config, hparams, out, False, args.quiet, args.devices, distributed
 
 
 def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] | None = None) -> int:
     try:
-        config, hparams, out, resuming, quiet = _prepare(argv, presets or {})
+        config, hparams, out, resuming, quiet, devices, distributed = _prepare(argv, presets or {})
     except ConfigError as err:
         _fail(str(err))
+    if distributed is not None:
+        import jax
+
+        # One process per host, before any other JAX call: afterwards jax.devices() lists every host's devices
+        # and the seed mesh spans them (README, "Several GPUs").
+        coordinator, num_processes, process_id = distributed
+        jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes, process_id=process_id)
     try:
-        return train_and_log(config, hparams, out, resuming=resuming, quiet=quiet)
+        return train_and_log(config, hparams, out, resuming=resuming, quiet=quiet, devices=devices)
+    except ConfigError as err:  # raised before anything is written (the device count)
+        _fail(str(err))
     except KeyboardInterrupt:
         sys.stderr.write(f"\nrun.py: interrupted; continue from the last checkpoint with: "
                          f"python experiments/run.py --resume {out}\n")
         return 130
 
 
-def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: bool = False, quiet: bool = False) -> int:
+def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: bool = False, quiet: bool = False,
+                  devices: int | None = None) -> int:
+    """Run (or resume) a sweep and write its folder. ``devices``: how many devices share the seeds
+    (``sharding.seed_device_count``; None picks the largest that divides the seed count)."""
     import jax
     import jax.numpy as jnp
     import numpy as np
 
     from spgjax.checkpoint import Checkpointer
+    from spgjax.sharding import gather, put_seeds, seed_device_count, seed_mesh, seed_sharding, shard_seeds
     from spgjax.train import make_train
 
+    num_devices = seed_device_count(config.seeds, devices, len(jax.devices()))
+    mesh = seed_mesh(num_devices) if num_devices > 1 else None
+
     def log(msg: str) -> None:
-        if not quiet:
+        if not quiet and _is_writer():
             print(msg, file=sys.stderr, flush=True)
 
     trainer = make_train(config, seed_axis=SEED_AXIS)
     log(f"spgjax: {config.algo} on {config.env} ({trainer.env.obs_size} obs, {trainer.env.action_size} actions), "
         f"{config.seeds} seed(s) x {config.num_envs} env(s), {config.steps} steps, jax {jax.__version__} on "
-        f"{jax.devices()[0].device_kind}")
+        f"{jax.devices()[0].device_kind}" + (f" x {num_devices} (seeds sharded)" if mesh else ""))
     log(f"spgjax: replay will allocate {replay_bytes(config, trainer.env.obs_size, trainer.env.action_size) / 2**20:.1f}"
         f" MiB on {jax.devices()[0].platform} ({config.seeds} x {config.replay_capacity} transitions)")
 
     seeds = [config.seed + i for i in range(config.seeds)]
-    keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, dtype=jnp.uint32))
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    chunk = jax.jit(jax.vmap(trainer.chunk, axis_name=SEED_AXIS), donate_argnums=0)
-    final_eval = jax.jit(jax.vmap(trainer.final_eval))
+    seed_array = np.asarray(seeds, dtype=np.uint32)
+
+    def make_keys():
+        return jax.vmap(jax.random.key)(jnp.asarray(seed_array))
+
+    def init_all(keys):
+        return jax.vmap(trainer.init, in_axes=(0, None))(keys, hparams)
+
+    vmapped_chunk = jax.vmap(trainer.chunk, axis_name=SEED_AXIS)
+    vmapped_eval = jax.vmap(trainer.final_eval)
+    if mesh is None:
+        keys = jax.jit(make_keys)()
+        init = jax.jit(init_all)
+        chunk = jax.jit(vmapped_chunk, donate_argnums=0)
+        final_eval = jax.jit(vmapped_eval)
+    else:
+        # Each device runs vmap over its own block of seeds; made under jit with the seed sharding so that
+        # the keys exist only where they are used (and also across processes under jax.distributed).
+        keys = jax.jit(make_keys, out_shardings=seed_sharding(mesh))()
+        init = jax.jit(shard_seeds(init_all, mesh))
+        chunk = jax.jit(shard_seeds(vmapped_chunk, mesh), donate_argnums=0)
+        final_eval = jax.jit(shard_seeds(vmapped_eval, mesh))
 
     metrics_path = os.path.join(out, "metrics.csv")
     os.makedirs(out, exist_ok=True)
     checkpointer = Checkpointer(os.path.join(out, "checkpoints"))
     t_compile = time.perf_counter()
-    state = init(keys, hparams)
+    state = init(keys)
     rows: list[dict[str, Any]] = []
     if resuming:
         step = checkpointer.latest_step()
         if step is None:
             _fail(f"--resume {out!r}: no complete checkpoint in checkpoints/")
-        state = checkpointer.restore(state, step)
+        # Restored onto the same sharding as a fresh state (the checkpoint holds whole arrays, so any device
+        # count that divides the seeds can resume it).
+        state = put_seeds(checkpointer.restore(state, step), mesh)
         # Rows logged after the checkpoint came from chunks the restored state has not run: drop them, the
         # resumed run writes them again (identically).
         if os.path.exists(metrics_path):
             rows = [r for r in _read_rows(metrics_path) if int(r["step"]) <= step]
         log(f"spgjax: resumed from step {step}")
     else:
-        with open(os.path.join(out, "config.json"), "w") as f:
-            json.dump(to_dict(config, hparams), f, indent=2)
+        _write_json(os.path.join(out, "config.json"), to_dict(config, hparams))
     columns = metric_columns(trainer.env.has_cost)
     _write_rows(metrics_path, rows, columns)
     compiled_chunk = chunk.lower(state).compile()
     compile_s = time.perf_counter() - t_compile
     log(f"spgjax: compiled in {compile_s:.1f}s")
 
-    start_chunk = int(jax.device_get(state.env_steps)[0]) // config.eval_every
+    start_chunk = int(gather(state.env_steps)[0]) // config.eval_every
     t_start = time.perf_counter()
     last_test = float("nan")
     for index in range(start_chunk, config.num_chunks):
         t0 = time.perf_counter()
         state, metrics = compiled_chunk(state)
-        metrics = jax.device_get(metrics)
+        metrics = gather(metrics)
         dt = time.perf_counter() - t0
         step = int(metrics.env_steps[0])
         fps = config.eval_every / dt
@@ -198,7 +262,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     if checkpointer.latest_step() != final_step:
         checkpointer.save(final_step, state)
     checkpointer.close()
-    result = jax.device_get(final_eval(state))
+    result = gather(final_eval(state))
     per_seed = [{"seed": seed, "mean": float(result.mean[i]), "max": float(result.max[i]),
                  "std": float(result.std[i]), "returns": [float(r) for r in result.returns[i]]}
                 for i, seed in enumerate(seeds)]
@@ -221,11 +285,11 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         summary["final_eval"]["across_seeds"].update(cost_mean=float(costs.mean()), cost_std=float(costs.std()))
         summary["last_test_cost"] = {str(r["seed"]): float(r["test_cost"]) for r in rows
                                      if int(r["step"]) == final_step}
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=2)
-    with open(os.path.join(out, "timing.json"), "w") as f:
-        json.dump({"compile_s": compile_s, "train_s": time.perf_counter() - t_start,
-                   "device": jax.devices()[0].device_kind, "jax": jax.__version__}, f, indent=2)
+    _write_json(os.path.join(out, "summary.json"), summary)
+    _write_json(os.path.join(out, "timing.json"),
+                {"compile_s": compile_s, "train_s": time.perf_counter() - t_start,
+                 "device": jax.devices()[0].device_kind, "devices": num_devices, "processes": jax.process_count(),
+                 "jax": jax.__version__})
     cost_note = (f", episode cost {summary['final_eval']['across_seeds']['cost_mean']:.1f}" if trainer.env.has_cost
                  else "")
     log(f"spgjax: final evaluation ({config.final_eval_episodes} x {config.episode_length} steps): mean "

@@ -1,0 +1,89 @@
+"""Sharding the vmapped seed axis across devices with jax.sharding (a 1-D Mesh and shard_map).
+
+A sweep's seeds (and the traced hyperparameters that ride along with them in ``TrainState.hparams``) are
+independent runs, so the seed axis splits across devices with no communication at all: each device runs
+``vmap(chunk)`` over its own seeds. ``shard_map`` (rather than letting the partitioner split a
+``jit(vmap(chunk))``) keeps it that way. The loop's named-axis branch predicates (``ops.any_across``: a pmax
+over the vmap axis, so that lax.cond stays a real branch) then reduce over a device's own seeds only, instead
+of becoming a cross-device all-reduce at every environment step. Results are unchanged by the split: those
+predicates decide only whether a branch runs, never what it computes (tests/test_sharding.py checks that a
+sharded sweep equals the single-device one).
+
+Seed counts: the number of devices must divide the number of seeds (every device gets equal work, and no
+padded dummy seeds are trained and thrown away). ``--devices`` left out takes the largest count of local
+devices that divides ``--seeds``; an explicit count that does not divide it is an error saying so.
+
+Multi-host (one process per host, ``jax.distributed.initialize()`` first; README "Several GPUs"): the mesh then
+spans ``jax.devices()`` of every process and each process holds its own devices' seeds.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from spgjax.config import ConfigError
+
+MESH_AXIS = "devices"
+
+
+def seed_device_count(seeds: int, requested: int | None, available: int) -> int:
+    """How many devices a sweep of ``seeds`` seeds runs on.
+
+    ``requested`` None: the largest d <= available with seeds % d == 0 (1 always qualifies).
+    """
+    if requested is None:
+        return max(d for d in range(1, min(seeds, available) + 1) if seeds % d == 0)
+    if requested < 1:
+        raise ConfigError(f"--devices must be at least 1, got {requested}")
+    if requested > available:
+        raise ConfigError(f"--devices {requested}: only {available} device(s) here ({jax.devices()[0].platform})")
+    if seeds % requested:
+        divisors = [d for d in range(1, min(seeds, available) + 1) if seeds % d == 0]
+        raise ConfigError(f"--seeds {seeds} must be a multiple of --devices {requested} (every device runs the same "
+                          f"number of seeds); use --devices {' or '.join(map(str, divisors))}, or a seed count that "
+                          f"{requested} divides")
+    return requested
+
+
+def seed_mesh(num_devices: int) -> Mesh:
+    """A 1-D mesh over the first ``num_devices`` devices (of every process, under jax.distributed)."""
+    devices = jax.devices()
+    if num_devices > len(devices):
+        raise ConfigError(f"--devices {num_devices}: only {len(devices)} device(s)")
+    return Mesh(np.asarray(devices[:num_devices]), (MESH_AXIS,))
+
+
+def seed_sharding(mesh: Mesh) -> NamedSharding:
+    """Leading (seed) axis split across the mesh, everything else whole on each device."""
+    return NamedSharding(mesh, PartitionSpec(MESH_AXIS))
+
+
+def shard_seeds(fn: Callable, mesh: Mesh) -> Callable:
+    """``fn`` (already vmapped over the leading seed axis) run per device on its block of seeds.
+
+    Every input and output has the seed axis first. No collective crosses devices.
+    """
+    spec = PartitionSpec(MESH_AXIS)
+    return jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+
+
+def put_seeds(tree, mesh: Mesh | None):
+    """Place a seed-leading pytree on the mesh (``mesh`` None: leave it where it is)."""
+    return tree if mesh is None else jax.device_put(tree, seed_sharding(mesh))
+
+
+def gather(tree):
+    """A (possibly sharded) pytree as host numpy arrays, between chunks.
+
+    One process: ``jax.device_get``. Several (jax.distributed): every process gets the whole arrays
+    (``multihost_utils.process_allgather``), since a process can only read its own devices' shards.
+    """
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)

@@ -1,0 +1,121 @@
+"""Seeds sharded across devices (spgjax/sharding.py): the device count rule, and, on 4 forced host CPU devices,
+a sharded sweep equal to the single-device one, a clear error for counts that do not divide, and kill and
+resume on another device count."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from spgjax.config import ConfigError
+from spgjax.sharding import seed_device_count
+from test_cli import RUN, ROOT, TINY, _table
+
+FOUR_DEVICES = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+ARGS = TINY + ["--algo", "td3", "--steps", "600"]
+
+
+def assert_same_results(a, b):
+    """Two run folders hold the same results: equal steps, seeds and episode counts, and floats equal up to
+    float32 rounding. Sharding changes how many seeds each device's vmap batches together, so XLA may pick other
+    matrix kernels (last-bit differences in losses); nothing else may differ."""
+    rows_a, rows_b = _table(a / "metrics.csv"), _table(b / "metrics.csv")
+    assert len(rows_a) == len(rows_b) > 0
+    for ra, rb in zip(rows_a, rows_b):
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            if k in ("step", "seed", "episodes"):
+                assert ra[k] == rb[k], (k, ra, rb)
+            elif not (math.isnan(float(ra[k])) and math.isnan(float(rb[k]))):
+                np.testing.assert_allclose(float(ra[k]), float(rb[k]), rtol=1e-4, atol=1e-5, err_msg=k)
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for pa, pb in zip(sa["final_eval"]["per_seed"], sb["final_eval"]["per_seed"], strict=True):
+        assert pa["seed"] == pb["seed"]
+        np.testing.assert_allclose(pa["returns"], pb["returns"], rtol=1e-4, atol=1e-4)
+
+
+def run4(args):
+    return subprocess.run(RUN + args, capture_output=True, text=True, cwd=ROOT, env=FOUR_DEVICES)
+
+
+def test_device_count_rule():
+    assert seed_device_count(8, None, 4) == 4
+    assert seed_device_count(6, None, 4) == 3  # largest divisor of the seeds that the machine has
+    assert seed_device_count(5, None, 4) == 1
+    assert seed_device_count(2, None, 8) == 2
+    assert seed_device_count(6, 2, 4) == 2
+    with pytest.raises(ConfigError, match="multiple of --devices 4"):
+        seed_device_count(6, 4, 4)
+    with pytest.raises(ConfigError, match="only 4 device"):
+        seed_device_count(8, 8, 4)
+    with pytest.raises(ConfigError, match="at least 1"):
+        seed_device_count(8, 0, 4)
+
+
+def test_sharded_sweep_equals_single_device(tmp_path):
+    single = run4(ARGS + ["--seeds", "4", "--devices", "1", "--out", str(tmp_path / "one")])
+    assert single.returncode == 0, single.stderr
+    sharded = run4(ARGS + ["--seeds", "4", "--devices", "4", "--out", str(tmp_path / "four")])
+    assert sharded.returncode == 0, sharded.stderr
+    assert_same_results(tmp_path / "four", tmp_path / "one")
+    assert '"devices": 4' in (tmp_path / "four" / "timing.json").read_text()
+    # Default: the largest device count dividing the seeds (6 seeds on 4 devices: 3).
+    default = run4(ARGS + ["--seeds", "6", "--out", str(tmp_path / "six")])
+    assert default.returncode == 0, default.stderr
+    assert '"devices": 3' in (tmp_path / "six" / "timing.json").read_text()
+
+
+def test_devices_that_do_not_divide_the_seeds_fail_cleanly(tmp_path):
+    out = tmp_path / "run"
+    result = run4(ARGS + ["--seeds", "6", "--devices", "4", "--out", str(out)])
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--seeds 6 must be a multiple of --devices 4" in lines[0], result.stderr
+    assert "Traceback" not in result.stderr
+    assert not out.exists()  # nothing written
+
+
+def test_kill_sharded_and_resume_on_two_devices(tmp_path):
+    args = TINY + ["--algo", "td3", "--steps", "3000", "--checkpoint-every", "400", "--seeds", "4"]
+    full = run4(args + ["--devices", "1", "--out", str(tmp_path / "full")])
+    assert full.returncode == 0, full.stderr
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(RUN + args + ["--devices", "4", "--out", str(out)], cwd=ROOT, env=FOUR_DEVICES,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and not (out / "checkpoints" / "400").exists():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "summary.json").exists(), "the run finished before it could be killed"
+    resumed = run4(["--resume", str(out), "--devices", "2", "--quiet"])
+    assert resumed.returncode == 0, resumed.stderr
+    assert_same_results(out, tmp_path / "full")
+
+
+def test_two_processes_equal_one_device(tmp_path):
+    """jax.distributed on one machine: 2 processes x 2 CPU devices (gloo between them) give the single-device
+    sweep's results; only process 0 writes the files."""
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
+               JAX_CPU_COLLECTIVES_IMPLEMENTATION="gloo")
+    import socket
+
+    with socket.socket() as s:  # a free port for the coordinator
+        s.bind(("localhost", 0))
+        port = s.getsockname()[1]
+    args = ARGS + ["--seeds", "4", "--out", str(tmp_path / "multi"), "--coordinator", f"localhost:{port}",
+                   "--num-processes", "2"]
+    procs = [subprocess.Popen(RUN + args + ["--process-id", str(i)], cwd=ROOT, env=env, text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in (1, 0)]
+    outputs = [p.communicate(timeout=600) for p in procs]
+    assert all(p.returncode == 0 for p in procs), outputs
+    single = run4(ARGS + ["--seeds", "4", "--devices", "1", "--out", str(tmp_path / "one")])
+    assert single.returncode == 0, single.stderr
+    assert_same_results(tmp_path / "multi", tmp_path / "one")
+    timing = (tmp_path / "multi" / "timing.json").read_text()
+    assert '"devices": 4' in timing and '"processes": 2' in timing
