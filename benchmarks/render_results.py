@@ -70,26 +70,30 @@ def update_step_section(data: dict) -> list[str]:
                 out.append(f"| {label} | {b} | {ratio:.2f}x | {'-' if bound is None else f'<= {bound}x'} | {met} |")
     out.append("")
     os.makedirs(PLOTS, exist_ok=True)
-    fig, (ax_m, ax_b) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, (ax_m, ax_b) = plt.subplots(1, 2, figsize=(14, 4.5))
     sweep_batch = min(r["batch"] for r in results)
-    for v in variants:
+    colours = plt.get_cmap("tab20")
+    for i, v in enumerate(variants):
+        # One colour per variant in both panels; the search alone dashed.
+        style = dict(marker="o", color=colours(i % 20), linestyle="--" if v.startswith("search-") else "-", label=v)
         pts = sorted((r["num_samples"], r["median_us"]) for r in results
                      if r["variant"] == v and r["batch"] == sweep_batch and r["num_samples"])
         if len(pts) > 1:
-            ax_m.plot(*zip(*pts), marker="o", label=v)
+            ax_m.plot(*zip(*pts), **style)
         pts = sorted((r["batch"], r["median_us"]) for r in results
                      if r["variant"] == v and r["num_samples"] in (0, 8))
         if len(pts) > 1:
-            ax_b.plot(*zip(*pts), marker="o", label=v)
+            ax_b.plot(*zip(*pts), **style)
     ax_m.set(xscale="log", yscale="log", xlabel="M (candidates per state)", ylabel="us per update",
              title=f"cost against M, batch {sweep_batch}")
     ax_b.set(xscale="log", yscale="log", xlabel="batch", ylabel="us per update", title="cost against batch, M = 8")
     for ax in (ax_m, ax_b):
         ax.grid(True, which="both", alpha=0.3)
-    ax_b.legend(fontsize=7)
+    handles, labels = ax_b.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center right", fontsize=7)
     m = data["meta"]
     fig.suptitle(f"{m['device']}, jax {m['jax']}, {m['date']}", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 0.84, 1))
     png = os.path.join(PLOTS, f"{stem}.png")
     fig.savefig(png, dpi=110)
     plt.close(fig)
@@ -180,10 +184,26 @@ def main() -> None:
         for r in data["results"]:
             out.append(f"| {r['level']} | {r['steps_per_s']:.0f} |")
         out.append("")
+    out += ["## Seeds sharded across devices", "",
+            "`benchmarks/sharded_sweep.py`: aggregate env steps/s of one vmapped sweep with its seeds sharded across "
+            "N devices (`--devices N`; shard_map over a 1-D mesh); efficiency = steps/s on N / (N x steps/s on 1).", ""]
+    sharded = _load("*sharded_sweep*.json")
+    if not sharded:
+        out += ["No figures yet: no machine with several GPUs has been lent (tests/test_sharding.py checks the "
+                "sharded sweep on forced CPU devices).", ""]
+    for data in sharded:
+        out += [_meta_line(data), "", "| algo | env | seeds | devices | steps/s | efficiency | compile s |",
+                "|---|---|---|---|---|---|---|"]
+        for r in data["results"]:
+            eff = "-" if r["efficiency"] is None else f"{r['efficiency']:.2f}"
+            out.append(f"| {r['algo']} | {r['env']} | {r['seeds']} | {r['devices']} | {r['steps_per_s_total']:.0f} | "
+                       f"{eff} | {r['compile_s']:.1f} |")
+        out.append("")
     gpu = [d for d in _load("*.json") if d["meta"]["platform"] == "gpu"]
     if not gpu:
-        out += ["## GPU", "", "No GPU figures yet: no device machine could be had in the session that wrote these "
-                "scripts. The GPU command is in the docstring of each script (one device call).", ""]
+        out += ["## GPU", "", "No GPU figures yet: no device machine could be started in the sessions that wrote these "
+                "scripts (every try answered that none could be started). The GPU commands are in "
+                "`benchmarks/run_all.sh` and in each script's docstring.", ""]
     with open(os.path.join(HERE, "RESULTS.md"), "w") as f:
         f.write("\n".join(out))
 
