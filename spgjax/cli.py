@@ -73,8 +73,8 @@ def build_parser(presets: dict[str, dict[str, Any]] | None = None) -> OneLinePar
     run.add_argument("--quiet", action="store_true", help="No progress line.")
     run.add_argument("--devices", type=int, default=None, metavar="N",
                      help="Devices to shard the vmapped seeds across (spgjax/sharding.py); N must divide --seeds. "
-                          "Default: the largest number of this machine's devices that divides --seeds. Results do "
-                          "not depend on it, so a run may be resumed on another number of devices.")
+                          "Default: the largest number of this machine's devices that divides --seeds. Results do not "
+                          "depend on it beyond float32 rounding, so a run may be resumed on another number of devices.")
     run.add_argument("--coordinator", default=None, metavar="HOST:PORT",
                      help="Several hosts: process 0's address; with --num-processes and --process-id, calls "
                           "jax.distributed.initialize so the seeds shard across every host's devices.")

@@ -5,9 +5,10 @@ independent runs, so the seed axis splits across devices with no communication a
 ``vmap(chunk)`` over its own seeds. ``shard_map`` (rather than letting the partitioner split a
 ``jit(vmap(chunk))``) keeps it that way. The loop's named-axis branch predicates (``ops.any_across``: a pmax
 over the vmap axis, so that lax.cond stays a real branch) then reduce over a device's own seeds only, instead
-of becoming a cross-device all-reduce at every environment step. Results are unchanged by the split: those
-predicates decide only whether a branch runs, never what it computes (tests/test_sharding.py checks that a
-sharded sweep equals the single-device one).
+of becoming a cross-device all-reduce at every environment step. Those predicates decide only whether a
+branch runs, never what it computes, so the split changes results only by float32 rounding: each device's
+vmap batches fewer seeds together, and XLA may pick other matrix kernels for that size
+(tests/test_sharding.py checks a sharded sweep against the single-device one).
 
 Seed counts: the number of devices must divide the number of seeds (every device gets equal work, and no
 padded dummy seeds are trained and thrown away). ``--devices`` left out takes the largest count of local
