@@ -46,6 +46,18 @@ def _us(results: list[dict], variant: str, m: int, batch: int) -> float | None:
     return None
 
 
+def update_ratios(results: list[dict]) -> list[tuple[str, int, float, float | None]]:
+    """(comparison, batch, ratio of update times, target bound or None) for each UPDATE_TARGETS entry and
+    batch where both sides were measured (benchmarks/update_step.py prints these too)."""
+    out = []
+    for label, (nv, nm), (dv, dm), bound in UPDATE_TARGETS:
+        for b in sorted({r["batch"] for r in results}):
+            num, den = _us(results, nv, nm, b), _us(results, dv, dm, b)
+            if num and den:
+                out.append((label, b, num / den, bound))
+    return out
+
+
 def update_step_section(data: dict) -> list[str]:
     results, stem = data["results"], os.path.splitext(os.path.basename(data["file"]))[0]
     out = [_meta_line(data), ""]
@@ -61,13 +73,9 @@ def update_step_section(data: dict) -> list[str]:
     out += ["", "Ratios (update time, so 1.78x is the thesis' 55% of DDPG's fps):", "",
             "| comparison | batch | ratio | target | met |", "|---|---|---|---|---|"]
     gpu = data["meta"]["platform"] == "gpu"
-    for label, (nv, nm), (dv, dm), bound in UPDATE_TARGETS:
-        for b in sorted({r["batch"] for r in results}):
-            num, den = _us(results, nv, nm, b), _us(results, dv, dm, b)
-            if num and den:
-                ratio = num / den
-                met = "-" if bound is None or not gpu else ("yes" if ratio <= bound else "no")
-                out.append(f"| {label} | {b} | {ratio:.2f}x | {'-' if bound is None else f'<= {bound}x'} | {met} |")
+    for label, b, ratio, bound in update_ratios(results):
+        met = "-" if bound is None or not gpu else ("yes" if ratio <= bound else "no")
+        out.append(f"| {label} | {b} | {ratio:.2f}x | {'-' if bound is None else f'<= {bound}x'} | {met} |")
     out.append("")
     os.makedirs(PLOTS, exist_ok=True)
     fig, (ax_m, ax_b) = plt.subplots(1, 2, figsize=(14, 4.5))

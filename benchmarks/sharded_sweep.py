@@ -20,28 +20,20 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 from common import run_meta, write_results  # noqa: E402
 from train_throughput import time_chunks  # noqa: E402
 
 from spgjax import make_train, resolve  # noqa: E402
-from spgjax.sharding import seed_mesh, seed_sharding, shard_seeds  # noqa: E402
+from spgjax.sharding import seed_mesh, sweep_functions  # noqa: E402
 
 
 def measure(algo: str, env: str, seeds: int, devices: int, eval_every: int, chunks: int) -> dict:
     config, hparams = resolve(dict(algo=algo, env=env, steps=eval_every * 2, eval_every=eval_every,
                                    warmup_steps=eval_every, seeds=seeds, buffer_size=max(8 * eval_every, 100_000)))
-    trainer = make_train(config, seed_axis="seed")
-    mesh = seed_mesh(devices)
-
-    def make_keys():
-        return jax.vmap(jax.random.key)(jnp.arange(seeds, dtype=jnp.uint32))
-
     t0 = time.perf_counter()
-    keys = jax.jit(make_keys, out_shardings=seed_sharding(mesh))()
-    state = jax.jit(shard_seeds(lambda k: jax.vmap(trainer.init, in_axes=(0, None))(k, hparams), mesh))(keys)
-    chunk = jax.jit(shard_seeds(jax.vmap(trainer.chunk, axis_name="seed"), mesh), donate_argnums=0)
-    compiled = chunk.lower(state).compile()
+    sweep = sweep_functions(make_train(config, seed_axis="seed"), hparams, range(seeds), seed_mesh(devices), "seed")
+    state = sweep.init()
+    compiled = sweep.chunk.lower(state).compile()
     compile_s = time.perf_counter() - t0
     median, times = time_chunks(compiled, state, chunks)
     return dict(algo=algo, env=env, seeds=seeds, devices=devices, eval_every=eval_every, compile_s=compile_s,

@@ -25,10 +25,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import jax  # noqa: E402
 from common import run_meta, write_results  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 
 from spgjax import make_train, resolve  # noqa: E402
 from spgjax.config import resolve_backend  # noqa: E402
+from spgjax.sharding import sweep_functions  # noqa: E402
 
 
 def memory(compiled) -> dict:
@@ -61,11 +61,9 @@ def make_spgjax(algo: str, env: str, seeds: int, eval_every: int, num_envs: int,
                                    warmup_steps=eval_every, num_envs=num_envs, seeds=seeds,
                                    updates_per_step=updates_per_step, buffer_size=max(eval_every * 8, 100_000),
                                    **overrides))
-    trainer = make_train(config, seed_axis="seed")
-    keys = jax.vmap(jax.random.key)(jnp.arange(seeds, dtype=jnp.uint32))
-    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(keys, hparams)
-    chunk = jax.jit(jax.vmap(trainer.chunk, axis_name="seed"), donate_argnums=0).lower(state).compile()
-    return chunk, state, config
+    sweep = sweep_functions(make_train(config, seed_axis="seed"), hparams, range(seeds), None, "seed")
+    state = sweep.init()
+    return sweep.chunk.lower(state).compile(), state, config
 
 
 def time_chunks(chunk, state, chunks: int) -> tuple[float, list[float]]:

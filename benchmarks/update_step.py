@@ -28,6 +28,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 from common import run_meta, write_results  # noqa: E402
+from render_results import update_ratios  # noqa: E402
 
 from spgjax import resolve  # noqa: E402
 from spgjax.agents import init_agent, make_spec, make_update  # noqa: E402
@@ -126,7 +127,8 @@ def build(variant: str, num_samples: int, batch: int, updates_per_call: int):
 
 
 def measure(variant: str, num_samples: int, batch: int, updates_per_call: int, repeats: int) -> dict:
-    step, carry, key, config = build(variant, num_samples, batch, updates_per_call)
+    """``num_samples`` 0 (DDPG, TD3: no search) is recorded as 0 and built with M = 1, which they ignore."""
+    step, carry, key, config = build(variant, max(num_samples, 1), batch, updates_per_call)
     keys = jax.random.split(key, repeats + 1)
     t0 = time.perf_counter()
     compiled = step.lower(carry, keys[0]).compile()
@@ -183,41 +185,14 @@ def main() -> None:
     meta = run_meta(obs_size=OBS_SIZE, action_size=ACTION_SIZE)
     results = []
     for variant, m, b in grid(args.quick, args.variants, args.samples, args.batches):
-        r = measure(variant, max(m, 1), b, args.updates_per_call, args.repeats)
-        r["num_samples"] = m
+        r = measure(variant, m, b, args.updates_per_call, args.repeats)
         results.append(r)
         write_results(args.out, meta, results)
         print(f"{variant:18s} M {m:3d} batch {b:5d}: {r['median_us']:9.1f} us/update "
               f"(p10 {r['p10_us']:.1f}, p90 {r['p90_us']:.1f}; compile {r['compile_s']:.1f}s)", flush=True)
     print(f"\n{meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['date']}")
-    for line in ratio_lines(results):
-        print(line)
-
-
-def lookup(results: list[dict], variant: str, m: int, batch: int) -> float | None:
-    for r in results:
-        if r["variant"] == variant and r["num_samples"] == m and r["batch"] == batch:
-            return r["median_us"]
-    return None
-
-
-def ratio_lines(results: list[dict]) -> list[str]:
-    """The thesis comparisons, per batch: SPG / DDPG at M = 8 (Table 7.8) and M = 16 / M = 8 (Table 7.1)."""
-    lines = []
-    for b in sorted({r["batch"] for r in results}):
-        ddpg = lookup(results, "ddpg", 0, b)
-        parts = []
-        for mode in ("sequential", "sequential-unrolled", "parallel", "chunked"):
-            spg = lookup(results, f"spg-{mode}", 8, b)
-            if ddpg and spg:
-                parts.append(f"spg-{mode}/ddpg at M=8: {spg / ddpg:.2f}x")
-        for mode in ("sequential", "sequential-unrolled", "parallel"):
-            m8, m16 = lookup(results, f"spg-{mode}", 8, b), lookup(results, f"spg-{mode}", 16, b)
-            if m8 and m16:
-                parts.append(f"spg-{mode} M=16/M=8: {m16 / m8:.2f}x")
-        if parts:
-            lines.append(f"batch {b}: " + "; ".join(parts))
-    return lines
+    for label, batch, ratio, bound in update_ratios(results):
+        print(f"batch {batch:5d}  {label}: {ratio:.2f}x" + ("" if bound is None else f" (target <= {bound}x)"))
 
 
 if __name__ == "__main__":

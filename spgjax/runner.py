@@ -158,11 +158,10 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     """Run (or resume) a sweep and write its folder. ``devices``: how many devices share the seeds
     (``sharding.seed_device_count``; None picks the largest that divides the seed count)."""
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     from spgjax.checkpoint import Checkpointer
-    from spgjax.sharding import gather, put_seeds, seed_device_count, seed_mesh, seed_sharding, shard_seeds
+    from spgjax.sharding import gather, put_seeds, seed_device_count, seed_mesh, sweep_functions
     from spgjax.train import make_train
 
     num_devices = seed_device_count(config.seeds, devices, len(jax.devices()))
@@ -180,34 +179,13 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         f" MiB on {jax.devices()[0].platform} ({config.seeds} x {config.replay_capacity} transitions)")
 
     seeds = [config.seed + i for i in range(config.seeds)]
-    seed_array = np.asarray(seeds, dtype=np.uint32)
-
-    def make_keys():
-        return jax.vmap(jax.random.key)(jnp.asarray(seed_array))
-
-    def init_all(keys):
-        return jax.vmap(trainer.init, in_axes=(0, None))(keys, hparams)
-
-    vmapped_chunk = jax.vmap(trainer.chunk, axis_name=SEED_AXIS)
-    vmapped_eval = jax.vmap(trainer.final_eval)
-    if mesh is None:
-        keys = jax.jit(make_keys)()
-        init = jax.jit(init_all)
-        chunk = jax.jit(vmapped_chunk, donate_argnums=0)
-        final_eval = jax.jit(vmapped_eval)
-    else:
-        # Each device runs vmap over its own block of seeds; made under jit with the seed sharding so that
-        # the keys exist only where they are used (and also across processes under jax.distributed).
-        keys = jax.jit(make_keys, out_shardings=seed_sharding(mesh))()
-        init = jax.jit(shard_seeds(init_all, mesh))
-        chunk = jax.jit(shard_seeds(vmapped_chunk, mesh), donate_argnums=0)
-        final_eval = jax.jit(shard_seeds(vmapped_eval, mesh))
+    sweep = sweep_functions(trainer, hparams, seeds, mesh, SEED_AXIS)
 
     metrics_path = os.path.join(out, "metrics.csv")
     os.makedirs(out, exist_ok=True)
     checkpointer = Checkpointer(os.path.join(out, "checkpoints"))
     t_compile = time.perf_counter()
-    state = init(keys)
+    state = sweep.init()
     rows: list[dict[str, Any]] = []
     if resuming:
         step = checkpointer.latest_step()
@@ -225,7 +203,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         _write_json(os.path.join(out, "config.json"), to_dict(config, hparams))
     columns = metric_columns(trainer.env.has_cost)
     _write_rows(metrics_path, rows, columns)
-    compiled_chunk = chunk.lower(state).compile()
+    compiled_chunk = sweep.chunk.lower(state).compile()
     compile_s = time.perf_counter() - t_compile
     log(f"spgjax: compiled in {compile_s:.1f}s")
 
@@ -262,7 +240,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     if checkpointer.latest_step() != final_step:
         checkpointer.save(final_step, state)
     checkpointer.close()
-    result = gather(final_eval(state))
+    result = gather(sweep.final_eval(state))
     per_seed = [{"seed": seed, "mean": float(result.mean[i]), "max": float(result.max[i]),
                  "std": float(result.std[i]), "returns": [float(r) for r in result.returns[i]]}
                 for i, seed in enumerate(seeds)]

@@ -20,9 +20,10 @@ spans ``jax.devices()`` of every process and each process holds its own devices'
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -88,3 +89,36 @@ def gather(tree):
     from jax.experimental import multihost_utils
 
     return multihost_utils.process_allgather(tree, tiled=True)
+
+
+class SweepFunctions(NamedTuple):
+    """A whole sweep's jitted functions: every input and output has the seed axis first."""
+
+    init: Callable[[], Any]  # () -> the vmapped TrainState, one key per seed
+    chunk: jax.stages.Wrapped  # state -> (state, metrics); the state is donated
+    final_eval: jax.stages.Wrapped  # state -> EvalResult
+
+
+def sweep_functions(trainer, hparams, seeds: Sequence[int], mesh: Mesh | None, seed_axis: str) -> SweepFunctions:
+    """``trainer``'s functions vmapped over ``seeds`` (one PRNG key each) and jitted, on one device
+    (``mesh`` None) or with the seeds split across ``mesh`` (``shard_seeds``). ``seed_axis`` names the vmap
+    axis, as given to ``make_train``."""
+    seed_array = np.asarray(seeds, dtype=np.uint32)
+
+    def make_keys():
+        return jax.vmap(jax.random.key)(jnp.asarray(seed_array))
+
+    def init_all(keys):
+        return jax.vmap(trainer.init, in_axes=(0, None))(keys, hparams)
+
+    chunk = jax.vmap(trainer.chunk, axis_name=seed_axis)
+    final_eval = jax.vmap(trainer.final_eval)
+    if mesh is None:
+        keys_fn, init_fn = jax.jit(make_keys), jax.jit(init_all)
+    else:
+        # The keys are made under jit with the seed sharding, so that they exist only where they are used
+        # (also across processes under jax.distributed); each device then runs vmap over its own seeds.
+        keys_fn, init_fn = jax.jit(make_keys, out_shardings=seed_sharding(mesh)), jax.jit(shard_seeds(init_all, mesh))
+        chunk, final_eval = shard_seeds(chunk, mesh), shard_seeds(final_eval, mesh)
+    return SweepFunctions(init=lambda: init_fn(keys_fn()), chunk=jax.jit(chunk, donate_argnums=0),
+                          final_eval=jax.jit(final_eval))

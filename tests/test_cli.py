@@ -21,6 +21,18 @@ def run(args, **kw):
     return subprocess.run(RUN + args, capture_output=True, text=True, cwd=ROOT, **kw)
 
 
+def kill_at_checkpoint(args, out, step, env=None):
+    """Start run.py with ``args`` and SIGKILL it (no clean-up) as soon as checkpoint ``step`` in ``out`` is
+    complete; asserts the run had not finished by then."""
+    proc = subprocess.Popen(RUN + args, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and not (out / "checkpoints" / str(step)).exists():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (out / "summary.json").exists(), "the run finished before it could be killed"
+
+
 @pytest.mark.parametrize("args, needle", [
     (["--env", "cartpole"], "cartpole"),
     (["--algo", "ppo2"], "ppo2"),
@@ -116,15 +128,7 @@ def test_kill_and_resume_gives_identical_results(tmp_path):
     assert full.returncode == 0, full.stderr
 
     out = tmp_path / "killed"
-    proc = subprocess.Popen(RUN + args + ["--out", str(out)], cwd=ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    # Kill (SIGKILL: no clean-up) as soon as the first checkpoint is complete.
-    while time.time() < deadline and not (out / "checkpoints" / "400").exists():
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert not (out / "summary.json").exists(), "the run finished before it could be killed"
+    kill_at_checkpoint(args + ["--out", str(out)], out, 400)
     resumed = run(["--resume", str(out), "--quiet"])
     assert resumed.returncode == 0, resumed.stderr
     assert (out / "summary.json").read_text() == (tmp_path / "full" / "summary.json").read_text()

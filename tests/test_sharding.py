@@ -5,16 +5,14 @@ resume on another device count."""
 import json
 import math
 import os
-import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
 
 from spgjax.config import ConfigError
 from spgjax.sharding import seed_device_count
-from test_cli import RUN, ROOT, TINY, _table
+from test_cli import RUN, ROOT, TINY, _table, kill_at_checkpoint
 
 FOUR_DEVICES = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
 ARGS = TINY + ["--algo", "td3", "--steps", "600"]
@@ -85,14 +83,7 @@ def test_kill_sharded_and_resume_on_two_devices(tmp_path):
     full = run4(args + ["--devices", "1", "--out", str(tmp_path / "full")])
     assert full.returncode == 0, full.stderr
     out = tmp_path / "killed"
-    proc = subprocess.Popen(RUN + args + ["--devices", "4", "--out", str(out)], cwd=ROOT, env=FOUR_DEVICES,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    while time.time() < deadline and not (out / "checkpoints" / "400").exists():
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert not (out / "summary.json").exists(), "the run finished before it could be killed"
+    kill_at_checkpoint(args + ["--devices", "4", "--out", str(out)], out, 400, env=FOUR_DEVICES)
     resumed = run4(["--resume", str(out), "--devices", "2", "--quiet"])
     assert resumed.returncode == 0, resumed.stderr
     assert_same_results(out, tmp_path / "full")
