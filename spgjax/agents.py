@@ -104,6 +104,11 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
     """
 
     def q_for_state(critic_params, obs):
+        if search_critic == "q1":
+            # Score with the first critic's parameters only: with twin critics the search (M + 2 critic
+            # passes of the batch) would otherwise evaluate Q2 too and throw it away, doubling its cost.
+            critic_params = jax.tree.map(lambda p: p[:1], critic_params)
+
         def q(actions):  # actions [..., A] -> Q [...]
             qs = networks.critic_apply(critic_params, jnp.broadcast_to(obs, actions.shape[:-1] + obs.shape), actions)
             return qs[0] if search_critic == "q1" else jnp.min(qs, axis=0)

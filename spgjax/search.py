@@ -64,8 +64,9 @@ def spg_search(q_fn: Callable[[jax.Array], jax.Array], policy_action: jax.Array,
     num_samples, action_size = noise.shape
     chex.assert_equal(action_size, policy_action.shape[0])
     policy_action = jax.lax.stop_gradient(policy_action)
-    q_start = q_fn(policy_action)
-    q_stored = q_fn(stored_action)
+    # One critic call scores both starting points (2 rows instead of two 1-row calls: half the kernel
+    # launches of this step on a GPU, the same arithmetic).
+    q_start, q_stored = q_fn(jnp.stack([policy_action, stored_action]))
     take_stored = q_stored > q_start
     best = jnp.where(take_stored, stored_action, policy_action)
     q_best = jnp.where(take_stored, q_stored, q_start)

@@ -164,3 +164,29 @@ def test_spgr_lambda_is_fresh_and_has_no_gradient():
     jax.tree.map(lambda f, r, z: np.testing.assert_allclose(f, r + z, rtol=1e-3, atol=1e-6), g_full, g_reg, g_frozen)
     # lambda follows eq. 7.2: alpha / mean |Q1(s, a*)|, here alpha = 2.5.
     assert lam > 0 and np.isfinite(lam)
+
+
+@pytest.mark.parametrize("search_critic", ["q1", "min"])
+def test_search_critic_of_twin_critics(search_critic):
+    """With twin critics the search is scored by Q1 (evaluated from the first critic's parameters alone) or
+    by min(Q1, Q2); the actor's regression target equals a search run on that score from the full critic."""
+    networks, actor, critic, batch, hp = _spgr_setup()
+    key = jax.random.key(7)
+    loss_fn = spg_actor_loss(networks, 8, 8, search_critic=search_critic)
+    regression, _ = loss_fn(actor, critic, critic, batch, hp, jnp.int32(0), key)
+
+    policy = networks.actor_apply(actor, batch.obs)
+    noise = jax.random.normal(key, policy.shape[:1] + (8,) + policy.shape[1:])  # as the loss draws it
+    sigma2 = jnp.float32(hp.sigma2_start)
+
+    def score(obs):
+        def q(actions):
+            qs = networks.critic_apply(critic, jnp.broadcast_to(obs, actions.shape[:-1] + obs.shape), actions)
+            return qs[0] if search_critic == "q1" else jnp.min(qs, axis=0)
+        return q
+
+    found = jax.vmap(lambda o, m, s, n: spg_search(score(o), m, s, n, sigma2, 8))(batch.obs, policy, batch.action,
+                                                                                 noise)
+    expected = jnp.mean(jnp.sum(jnp.square(policy - found.action), axis=-1))
+    np.testing.assert_allclose(float(regression), float(expected), rtol=1e-5)
+    assert float(regression) > 0  # the search moved a* away from mu(s) on some rows
