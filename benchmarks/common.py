@@ -10,12 +10,25 @@ import sys
 
 import jax
 
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def command_line(argv: list[str]) -> str:
+    """The command as typed, with paths inside the repository made relative to its root (run_all.sh calls
+    the scripts by absolute path; the recorded command should not name this machine's folders)."""
+    def relative(arg: str) -> str:
+        if os.path.isabs(arg) and os.path.commonpath([arg, REPO_ROOT]) == REPO_ROOT:
+            return os.path.relpath(arg, REPO_ROOT)
+        return arg
+
+    return "python " + " ".join(relative(a) for a in argv)
+
 
 def run_meta(**extra) -> dict:
     device = jax.devices()[0]
     return dict(device=device.device_kind, platform=device.platform, jax=jax.__version__,
                 date=datetime.date.today().isoformat(), host=platform.processor() or platform.machine(),
-                cpu_count=os.cpu_count(), command="python " + " ".join(sys.argv), **extra)
+                cpu_count=os.cpu_count(), command=command_line(sys.argv), **extra)
 
 
 def write_results(path: str | None, meta: dict, results: list[dict]) -> None:
