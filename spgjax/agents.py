@@ -84,7 +84,7 @@ def dpg_actor_loss(networks: Networks) -> ActorLoss:
     def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key):
         del search_critic_params, hparams, num_updates, key
         actions = networks.actor_apply(actor_params, batch.obs)
-        q1 = networks.critic_apply(critic_params, batch.obs, actions)[0]
+        q1 = networks.q1_apply(critic_params, batch.obs, actions)
         return -jnp.mean(q1), jnp.float32(jnp.nan)
 
     return loss
@@ -104,14 +104,11 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
     """
 
     def q_for_state(critic_params, obs):
-        if search_critic == "q1":
-            # Score with the first critic's parameters only: with twin critics the search (M + 2 critic
-            # passes of the batch) would otherwise evaluate Q2 too and throw it away, doubling its cost.
-            critic_params = jax.tree.map(lambda p: p[:1], critic_params)
-
         def q(actions):  # actions [..., A] -> Q [...]
-            qs = networks.critic_apply(critic_params, jnp.broadcast_to(obs, actions.shape[:-1] + obs.shape), actions)
-            return qs[0] if search_critic == "q1" else jnp.min(qs, axis=0)
+            obs_b = jnp.broadcast_to(obs, actions.shape[:-1] + obs.shape)
+            if search_critic == "q1":  # the first critic alone (networks.q1_apply), not both and discard one
+                return networks.q1_apply(critic_params, obs_b, actions)
+            return jnp.min(networks.critic_apply(critic_params, obs_b, actions), axis=0)
 
         return q
 
@@ -128,9 +125,9 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
         improved = jnp.mean(found.improved.astype(jnp.float32))
         if not regularised:
             return regression, improved
-        q1_policy = networks.critic_apply(critic_params, batch.obs, policy)[0]
+        q1_policy = networks.q1_apply(critic_params, batch.obs, policy)
         if normalizer == "q_astar":
-            scale = jnp.mean(jnp.abs(networks.critic_apply(critic_params, batch.obs, target)[0]))
+            scale = jnp.mean(jnp.abs(networks.q1_apply(critic_params, batch.obs, target)))
         else:
             scale = jnp.mean(jnp.abs(q1_policy))
         lam = jax.lax.stop_gradient(hparams.spgr_alpha / jnp.maximum(scale, 1e-6))

@@ -53,6 +53,7 @@ class Networks(NamedTuple):
     critic_init: callable  # key -> params with leading axis num_critics
     critic_apply: callable  # (params, obs, action) -> q [num_critics, ...]
     num_critics: int
+    q1_apply: callable  # (params, obs, action) -> Q_1 [...]: the first critic alone
 
 
 def make_networks(obs_size: int, action_size: int, actor_hidden: Sequence[int] = (400, 300),
@@ -74,5 +75,10 @@ def make_networks(obs_size: int, action_size: int, actor_hidden: Sequence[int] =
     def critic_apply(params, obs, action):
         return jax.vmap(critic.apply, in_axes=(0, None, None))(params, obs, action)
 
+    def q1_apply(params, obs, action):
+        # Q_1 from the first critic's parameters only. critic_apply(...)[0] would evaluate every critic and
+        # keep one: XLA does not drop the others, so TD3's actor loss and the SPG search paid for Q_2 too.
+        return critic.apply(jax.tree.map(lambda p: p[0], params), obs, action)
+
     return Networks(actor_init=actor_init, actor_apply=actor.apply, critic_init=critic_init,
-                    critic_apply=critic_apply, num_critics=num_critics)
+                    critic_apply=critic_apply, num_critics=num_critics, q1_apply=q1_apply)

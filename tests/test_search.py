@@ -190,3 +190,11 @@ def test_search_critic_of_twin_critics(search_critic):
     expected = jnp.mean(jnp.sum(jnp.square(policy - found.action), axis=-1))
     np.testing.assert_allclose(float(regression), float(expected), rtol=1e-5)
     assert float(regression) > 0  # the search moved a* away from mu(s) on some rows
+
+
+def test_q1_apply_is_the_first_critic():
+    """networks.q1_apply (used by the DPG actor loss, SPGR and the q1 search) equals critic_apply's first row."""
+    networks, _, critic, batch, _ = _spgr_setup()
+    both = networks.critic_apply(critic, batch.obs, batch.action)
+    np.testing.assert_allclose(networks.q1_apply(critic, batch.obs, batch.action), both[0], rtol=1e-6, atol=1e-6)
+    assert not np.allclose(both[0], both[1])  # the two critics differ, so taking the wrong one would show
