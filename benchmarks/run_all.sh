@@ -40,15 +40,14 @@ for part in "${parts[@]}"; do
     cpu:rejax) "$py" "$here/rejax_td3.py" --seeds 1 8 --eval-every 2000 --out "$out/${mode}_rejax.json" ;;
     gpu:rejax) timeout 280 "$py" "$here/rejax_td3.py" --seeds 1 64 --out "$out/${mode}_rejax.json" ;;
     gpu:targets)
-      timeout 80 "$py" "$here/pointgoal_envs.py" --levels 2 --num-envs 4096 16384 --env-steps 2000000 --max-scan 200 \
-        --min-seconds 2 --out "$out/${mode}_pointgoal_envs_level2.json"
+      pointgoal=("$here/pointgoal_envs.py" --env-steps 2000000 --max-scan 200 --min-seconds 2)
+      timeout 80 "$py" "${pointgoal[@]}" --levels 2 --num-envs 4096 16384 --out "$out/${mode}_pointgoal_envs_level2.json"
       timeout 120 "$py" "$here/update_step.py" --variants ddpg td3 spg-sequential spg-parallel spg-sequential-unrolled \
         spg-td3 --samples 8 16 --batches 64 256 --out "$out/${mode}_update_step.json"
       timeout 100 "$py" "$here/train_throughput.py" --algos spg td3 --envs halfcheetah --seeds 64 --num-envs 1 \
         --out "$out/${mode}_throughput_64seeds.json"
       timeout 110 "$py" "$here/rejax_td3.py" --seeds 1 64 --out "$out/${mode}_rejax.json"
-      timeout 60 "$py" "$here/pointgoal_envs.py" --levels 1 0 --num-envs 4096 1024 --env-steps 2000000 --max-scan 200 \
-        --min-seconds 2 --out "$out/${mode}_pointgoal_envs.json" ;;
+      timeout 60 "$py" "${pointgoal[@]}" --levels 1 0 --num-envs 4096 1024 --out "$out/${mode}_pointgoal_envs.json" ;;
     *) echo "run_all.sh: error: unknown part '$part'; valid: updates, training, rejax (gpu: also targets)" >&2; exit 2 ;;
   esac
 done
