@@ -39,28 +39,39 @@ def _meta_line(data: dict) -> str:
             f"{m['date']}. Command: `{m['command']}`. Raw: `{data['file']}`.")
 
 
-def _us(results: list[dict], variant: str, m: int, batch: int) -> float | None:
+def _row(results: list[dict], variant: str, m: int, batch: int) -> dict | None:
     for r in results:
         if r["variant"] == variant and r["num_samples"] == m and r["batch"] == batch:
-            return r["median_us"]
+            return r
     return None
 
 
-def update_ratios(results: list[dict]) -> list[tuple[str, int, float, float | None]]:
-    """(comparison, batch, ratio of update times, target bound or None) for each UPDATE_TARGETS entry and
-    batch where both sides were measured (benchmarks/update_step.py prints these too)."""
+def _us(results: list[dict], variant: str, m: int, batch: int) -> float | None:
+    row = _row(results, variant, m, batch)
+    return None if row is None else row["median_us"]
+
+
+def update_ratios(results: list[dict]) -> list[tuple[str, int, float, float | None, float | None]]:
+    """(comparison, batch, ratio of update times, target bound or None, ratio of XLA's FLOP counts or None) for
+    each UPDATE_TARGETS entry and batch where both sides were measured (benchmarks/update_step.py prints these
+    too). Where the time ratio follows the FLOP ratio the device is compute-bound at that size."""
     out = []
     for label, (nv, nm), (dv, dm), bound in UPDATE_TARGETS:
         for b in sorted({r["batch"] for r in results}):
-            num, den = _us(results, nv, nm, b), _us(results, dv, dm, b)
+            num, den = _row(results, nv, nm, b), _row(results, dv, dm, b)
             if num and den:
-                out.append((label, b, num / den, bound))
+                flops = (num["flops_per_update"] / den["flops_per_update"]
+                         if num.get("flops_per_update") and den.get("flops_per_update") else None)
+                out.append((label, b, num["median_us"] / den["median_us"], bound, flops))
     return out
 
 
 def update_step_section(data: dict) -> list[str]:
     results, stem = data["results"], os.path.splitext(os.path.basename(data["file"]))[0]
     out = [_meta_line(data), ""]
+    if data["meta"].get("interleaved"):
+        out += ["Interleaved (`--interleave`): every setting compiled first, then timed in turn, one call each "
+                "per round, so that a drift in the host's speed falls on all settings alike.", ""]
     variants = list(dict.fromkeys(r["variant"] for r in results))
     samples = sorted({r["num_samples"] for r in results if r["num_samples"]})
     out += ["Median microseconds per update (search variants: per search of the whole batch), by M:", "",
@@ -70,12 +81,16 @@ def update_step_section(data: dict) -> list[str]:
         for b in sorted({r["batch"] for r in results if r["variant"] == v}):
             cells = [_us(results, v, m, b) for m in [0] + samples]
             out.append(f"| {v} | {b} | " + " | ".join("" if c is None else f"{c:.0f}" for c in cells) + " |")
-    out += ["", "Ratios (update time, so 1.78x is the thesis' 55% of DDPG's fps):", "",
-            "| comparison | batch | ratio | target | met |", "|---|---|---|---|---|"]
+    out += ["", "Ratios (update time, so 1.78x is the thesis' 55% of DDPG's fps). FLOP ratio: the same ratio of XLA's "
+            "count of floating-point operations per update (benchmarks/update_step.py `flops_per_update`); a time "
+            "ratio near it means the device is compute-bound there, one well below it means fixed costs (launches, "
+            "latency) dominate.", "",
+            "| comparison | batch | ratio | target | met | FLOP ratio |", "|---|---|---|---|---|---|"]
     gpu = data["meta"]["platform"] == "gpu"
-    for label, b, ratio, bound in update_ratios(results):
+    for label, b, ratio, bound, flops in update_ratios(results):
         met = "-" if bound is None or not gpu else ("yes" if ratio <= bound else "no")
-        out.append(f"| {label} | {b} | {ratio:.2f}x | {'-' if bound is None else f'<= {bound}x'} | {met} |")
+        out.append(f"| {label} | {b} | {ratio:.2f}x | {'-' if bound is None else f'<= {bound}x'} | {met} | "
+                   f"{'-' if flops is None else f'{flops:.2f}x'} |")
     out.append("")
     os.makedirs(PLOTS, exist_ok=True)
     fig, (ax_m, ax_b) = plt.subplots(1, 2, figsize=(14, 4.5))

@@ -30,7 +30,7 @@ case $mode in
 esac
 for part in "${parts[@]}"; do
   case "$mode:$part" in
-    cpu:updates) "$py" "$here/update_step.py" --quick --batches 64 256 1024 --repeats 10 --updates-per-call 4 \
+    cpu:updates) "$py" "$here/update_step.py" --quick --interleave --batches 64 256 1024 --repeats 20 --updates-per-call 4 \
                    --out "$out/${mode}_update_step.json" ;;
     gpu:updates) timeout 280 "$py" "$here/update_step.py" --quick --out "$out/${mode}_update_step.json" ;;
     cpu:training) "$py" "$here/train_throughput.py" --algos td3 spg --envs halfcheetah hopper --seeds 1 8 \

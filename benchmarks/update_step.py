@@ -5,14 +5,16 @@ The update is spgjax's own (``agents.make_update``), with the thesis' networks p
 halfcheetah-sized inputs. Each timed call is one jitted ``lax.scan`` of ``--updates-per-call`` updates on a
 fixed batch (replay sampling apart), the agent state donated; the figure is the median call time over
 ``--repeats`` calls (each synchronised with block_until_ready) divided by the updates per call. An even count
-keeps TD3's delayed actor step at its average share. Compilation is timed apart.
+keeps TD3's delayed actor step at its average share. Compilation is timed apart. With ``--interleave`` every
+setting is compiled first and the settings are then timed in turn, one call each per round, so that a host
+whose speed drifts slows all of them alike (the CPU figures are measured so).
 
 Variants: ddpg, td3, spg-sequential (and -unrolled: its rounds unrolled), spg-parallel, spg-chunked (K = 2),
 spg-td3, spgr-td3 (sequential search, the thesis' form), and search-{sequential,sequential-unrolled,parallel,
 chunked}: ``spg_search`` vmapped across the batch with SPG's critic, nothing else.
 
-    python benchmarks/update_step.py --quick --out benchmarks/results/cpu_update_step.json   # CPU, minutes
-    python benchmarks/update_step.py --out $OUT/gpu_update_step.json                          # GPU, full grid
+    python benchmarks/update_step.py --quick --interleave --out benchmarks/results/cpu_update_step.json  # CPU
+    python benchmarks/update_step.py --out $OUT/gpu_update_step.json                                    # GPU
 """
 
 from __future__ import annotations
@@ -58,9 +60,11 @@ SAMPLES = (1, 2, 4, 8, 12, 16, 32, 64)
 BATCHES = (64, 128, 256, 1024, 4096)
 
 
-def variant_config(variant: str, num_samples: int, batch: int):
-    """(TrainConfig, HParams) of a variant: its algorithm's thesis defaults, M and the batch overridden."""
-    algo, search, unroll, _ = VARIANTS[variant]
+def variant_config(variant: str, num_samples: int, batch: int, unroll: bool | None = None):
+    """(TrainConfig, HParams) of a variant: its algorithm's thesis defaults, M and the batch overridden
+    (and the search's unrolling, if ``unroll`` is given)."""
+    algo, search, variant_unroll, _ = VARIANTS[variant]
+    unroll = variant_unroll if unroll is None else unroll
     # Chunked: K = 2 rounds where M allows it (M = 1 has one round).
     rounds = 2 if num_samples % 2 == 0 else 1
     return resolve(dict(algo=algo, search=search, spg_samples=num_samples, search_rounds=rounds, search_unroll=unroll,
@@ -77,9 +81,9 @@ def random_batch(key: jax.Array, batch: int) -> Transition:
                       terminated=jnp.zeros((batch,)))
 
 
-def build(variant: str, num_samples: int, batch: int, updates_per_call: int):
-    """(jitted step function, its initial carry): one call runs ``updates_per_call`` updates or searches."""
-    config, hparams = variant_config(variant, num_samples, batch)
+def one_update(variant: str, num_samples: int, batch: int, unroll: bool | None = None):
+    """(one update or search as a scan body ``(carry, key) -> (carry, None)``, its initial carry, a key, config)."""
+    config, hparams = variant_config(variant, num_samples, batch, unroll)
     networks = make_networks(OBS_SIZE, ACTION_SIZE, config.actor_hidden, config.critic_hidden,
                              config.critic_action_layer, config.num_critics)
     agent_key, batch_key, run_key = jax.random.split(jax.random.key(0), 3)
@@ -118,6 +122,14 @@ def build(variant: str, num_samples: int, batch: int, updates_per_call: int):
         # cannot be donated twice.
         carry = jax.tree.map(jnp.copy, agent)
 
+    return one, carry, run_key, config
+
+
+def build(variant: str, num_samples: int, batch: int, updates_per_call: int):
+    """(jitted step function, its initial carry, a key, config): one call runs ``updates_per_call`` updates or
+    searches."""
+    one, carry, run_key, config = one_update(variant, num_samples, batch)
+
     def step(carry, key):
         keys = jax.random.split(key, updates_per_call)
         carry, _ = jax.lax.scan(one, carry, keys)
@@ -126,28 +138,74 @@ def build(variant: str, num_samples: int, batch: int, updates_per_call: int):
     return jax.jit(step, donate_argnums=0), carry, run_key, config
 
 
-def measure(variant: str, num_samples: int, batch: int, updates_per_call: int, repeats: int) -> dict:
-    """``num_samples`` 0 (DDPG, TD3: no search) is recorded as 0 and built with M = 1, which they ignore."""
-    step, carry, key, config = build(variant, max(num_samples, 1), batch, updates_per_call)
-    keys = jax.random.split(key, repeats + 1)
-    t0 = time.perf_counter()
-    compiled = step.lower(carry, keys[0]).compile()
-    compile_s = time.perf_counter() - t0
-    carry = compiled(carry, keys[0])  # first run: allocation and autotuning, untimed
-    jax.block_until_ready(carry)
-    times = []
-    for i in range(repeats):
+def flops_per_update(variant: str, num_samples: int, batch: int) -> float | None:
+    """XLA's count of floating-point operations in one update (or search), from the lowered HLO.
+
+    XLA counts a while loop's body once, whatever its trip count, so the count is taken of one update with the
+    search's rounds unrolled (the same arithmetic as the scanned form). TD3's delayed actor step sits in a
+    ``lax.cond`` and is counted as taken. None where this jax gives no count.
+    """
+    one, carry, key, _ = one_update(variant, num_samples, batch, unroll=True)
+    cost = jax.jit(one).lower(carry, key).cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost  # older jax: one dict per computation
+    return float(cost["flops"]) if cost and "flops" in cost else None
+
+
+class Setting:
+    """One compiled (variant, M, batch) setting, ready to be timed call by call."""
+
+    def __init__(self, variant: str, num_samples: int, batch: int, updates_per_call: int, repeats: int):
+        # num_samples 0 (DDPG, TD3: no search) is recorded as 0 and built with M = 1, which they ignore.
+        self.variant, self.num_samples, self.batch = variant, num_samples, batch
+        self.updates_per_call, self.repeats = updates_per_call, repeats
+        step, self.carry, key, self.config = build(variant, max(num_samples, 1), batch, updates_per_call)
+        self.keys = jax.random.split(key, repeats + 1)
+        t0 = time.perf_counter()
+        self.compiled = step.lower(self.carry, self.keys[0]).compile()
+        self.compile_s = time.perf_counter() - t0
+        self.flops = flops_per_update(variant, max(num_samples, 1), batch)
+        self.carry = self.compiled(self.carry, self.keys[0])  # first run: allocation and autotuning, untimed
+        jax.block_until_ready(self.carry)
+        self.times: list[float] = []
+
+    def time_one_call(self) -> None:
+        key = self.keys[len(self.times) + 1]
         t = time.perf_counter()
-        carry = compiled(carry, keys[i + 1])
-        jax.block_until_ready(carry)
-        times.append(time.perf_counter() - t)
-    times.sort()
-    median = times[len(times) // 2]
-    return dict(variant=variant, num_samples=num_samples, batch=batch, updates_per_call=updates_per_call,
-                repeats=repeats, networks=f"{'-'.join(map(str, config.actor_hidden))}",
-                num_critics=config.num_critics, search=config.search, unrolled=config.search_unroll,
-                median_us=1e6 * median / updates_per_call, p10_us=1e6 * times[len(times) // 10] / updates_per_call,
-                p90_us=1e6 * times[(9 * len(times)) // 10] / updates_per_call, compile_s=compile_s)
+        self.carry = self.compiled(self.carry, key)
+        jax.block_until_ready(self.carry)
+        self.times.append(time.perf_counter() - t)
+
+    def result(self) -> dict:
+        times, per = sorted(self.times), 1e6 / self.updates_per_call
+        config = self.config
+        return dict(variant=self.variant, num_samples=self.num_samples, batch=self.batch,
+                    updates_per_call=self.updates_per_call, repeats=self.repeats,
+                    networks=f"{'-'.join(map(str, config.actor_hidden))}", num_critics=config.num_critics,
+                    search=config.search, unrolled=config.search_unroll, median_us=per * times[len(times) // 2],
+                    p10_us=per * times[len(times) // 10], p90_us=per * times[(9 * len(times)) // 10],
+                    compile_s=self.compile_s, flops_per_update=self.flops)
+
+
+def measure(variant: str, num_samples: int, batch: int, updates_per_call: int, repeats: int) -> dict:
+    """Compile one setting and time its ``repeats`` calls back to back."""
+    setting = Setting(variant, num_samples, batch, updates_per_call, repeats)
+    for _ in range(repeats):
+        setting.time_one_call()
+    return setting.result()
+
+
+def measure_interleaved(settings: list[tuple[str, int, int]], updates_per_call: int, repeats: int) -> list[dict]:
+    """Compile every setting, then time them in turn, one call each per round, ``repeats`` rounds.
+
+    On a shared host whose speed drifts (this project's 2-core CPUs: +-30% between back-to-back runs of the
+    grid), a slow spell then falls on every setting alike instead of on whichever ran during it, so the
+    ratios between settings hold even when the absolute figures move.
+    """
+    prepared = [Setting(v, m, b, updates_per_call, repeats) for v, m, b in settings]
+    for _ in range(repeats):
+        for setting in prepared:
+            setting.time_one_call()
+    return [setting.result() for setting in prepared]
 
 
 def grid(quick: bool, variants: list[str], samples: list[int], batches: list[int]) -> list[tuple[str, int, int]]:
@@ -170,6 +228,11 @@ def grid(quick: bool, variants: list[str], samples: list[int], batches: list[int
     return settings
 
 
+def print_row(r: dict) -> None:
+    print(f"{r['variant']:18s} M {r['num_samples']:3d} batch {r['batch']:5d}: {r['median_us']:9.1f} us/update "
+          f"(p10 {r['p10_us']:.1f}, p90 {r['p90_us']:.1f}; compile {r['compile_s']:.1f}s)", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
@@ -178,21 +241,30 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="CPU mode: M = 8 everywhere, the M sweep at one batch")
     parser.add_argument("--updates-per-call", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--interleave", action="store_true",
+                        help="compile every setting first, then time them in turn, one call each per round (for a "
+                             "noisy host; the JSON is written once, at the end)")
     parser.add_argument("--out", default=None, help="JSON file to write (rewritten after every row)")
     args = parser.parse_args()
     if args.updates_per_call < 1 or args.repeats < 1 or min(args.samples) < 1 or min(args.batches) < 1:
         parser.error("--updates-per-call, --repeats, --samples and --batches must be positive")
-    meta = run_meta(obs_size=OBS_SIZE, action_size=ACTION_SIZE)
-    results = []
-    for variant, m, b in grid(args.quick, args.variants, args.samples, args.batches):
-        r = measure(variant, m, b, args.updates_per_call, args.repeats)
-        results.append(r)
+    meta = run_meta(obs_size=OBS_SIZE, action_size=ACTION_SIZE, interleaved=args.interleave)
+    settings = grid(args.quick, args.variants, args.samples, args.batches)
+    if args.interleave:
+        results = measure_interleaved(settings, args.updates_per_call, args.repeats)
         write_results(args.out, meta, results)
-        print(f"{variant:18s} M {m:3d} batch {b:5d}: {r['median_us']:9.1f} us/update "
-              f"(p10 {r['p10_us']:.1f}, p90 {r['p90_us']:.1f}; compile {r['compile_s']:.1f}s)", flush=True)
+        for r in results:
+            print_row(r)
+    else:
+        results = []
+        for variant, m, b in settings:
+            results.append(measure(variant, m, b, args.updates_per_call, args.repeats))
+            write_results(args.out, meta, results)  # row by row: a run stopped for time keeps what it measured
+            print_row(results[-1])
     print(f"\n{meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['date']}")
-    for label, batch, ratio, bound in update_ratios(results):
-        print(f"batch {batch:5d}  {label}: {ratio:.2f}x" + ("" if bound is None else f" (target <= {bound}x)"))
+    for label, batch, ratio, bound, flops in update_ratios(results):
+        print(f"batch {batch:5d}  {label}: {ratio:.2f}x" + ("" if bound is None else f" (target <= {bound}x)")
+              + ("" if flops is None else f"; XLA FLOP ratio {flops:.2f}x"))
 
 
 if __name__ == "__main__":
