@@ -2,7 +2,8 @@
 
 Both run their own compiled training loop in chunks of ``--eval-every`` env steps, each chunk ending with one
 deterministic test episode (spgjax's protocol; Rejax's evaluation callback is set to the same one episode).
-The first chunk is the warm-up (uniform actions, no updates) and is not timed; then ``--chunks`` timed chunks,
+The first chunk is the warm-up (uniform actions, no updates) and is not timed; then ``--chunks`` timed chunks
+of each, the two libraries' chunks alternating (so that a drift in the host's speed falls on both alike),
 median reported. Seeds are vmapped in both (``jax.vmap`` of Rejax's ``train``, as its README does).
 
 Matched settings: TD3 with 256-256 ReLU networks (action at the critic's input in both), twin critics, policy
@@ -31,7 +32,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import jax  # noqa: E402
 from common import run_meta, write_results  # noqa: E402
-from train_throughput import make_spgjax, memory, time_chunks  # noqa: E402
+from train_throughput import make_spgjax, memory, time_chunks_interleaved  # noqa: E402
 
 from spgjax.config import resolve_backend  # noqa: E402
 
@@ -84,7 +85,7 @@ def main() -> None:
     buffer_size = max(args.eval_every * 8, 100_000)  # what make_spgjax gives spgjax
     results = []
     for seeds in args.seeds:
-        row = {}
+        runs, compile_s = {}, {}
         for impl in ("spgjax", "rejax"):
             t0 = time.perf_counter()
             if impl == "spgjax":
@@ -94,15 +95,18 @@ def main() -> None:
                 assert resolve_backend(config.env, config.backend) == backend and config.eval_every == args.eval_every
             else:
                 chunk, state = make_rejax(args.env, seeds, args.eval_every, backend, buffer_size)
-            compile_s = time.perf_counter() - t0
-            median, times = time_chunks(chunk, state, args.chunks)
-            del state
+            compile_s[impl], runs[impl] = time.perf_counter() - t0, (chunk, state)
+        # The two libraries' chunks alternate, so that a drift in the host's speed falls on both alike.
+        timed = time_chunks_interleaved(runs, args.chunks)
+        row = {}
+        for impl, (median, times) in timed.items():
             row[impl] = dict(impl=impl, algo="td3", env=args.env, backend=backend, seeds=seeds, num_envs=1,
                              eval_every=args.eval_every, batch_size=BATCH, actor_hidden=list(HIDDEN),
-                             compile_s=compile_s, chunk_s=times, steps_per_s_per_seed=args.eval_every / median,
-                             steps_per_s_total=seeds * args.eval_every / median, **memory(chunk))
+                             compile_s=compile_s[impl], chunk_s=times, steps_per_s_per_seed=args.eval_every / median,
+                             steps_per_s_total=seeds * args.eval_every / median, **memory(runs[impl][0]))
             print(f"{impl:6s} td3 {args.env} seeds {seeds:4d}: {row[impl]['steps_per_s_total']:10.0f} steps/s total "
-                  f"(compile {compile_s:.1f}s)", flush=True)
+                  f"(compile {compile_s[impl]:.1f}s)", flush=True)
+        del runs, timed
         ratio = row["spgjax"]["steps_per_s_total"] / row["rejax"]["steps_per_s_total"]
         results += [row["spgjax"], row["rejax"] | dict(spgjax_over_rejax=ratio)]
         write_results(args.out, meta, results)

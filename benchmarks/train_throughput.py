@@ -68,15 +68,24 @@ def make_spgjax(algo: str, env: str, seeds: int, eval_every: int, num_envs: int,
 
 def time_chunks(chunk, state, chunks: int) -> tuple[float, list[float]]:
     """Runs the warm-up chunk untimed, then ``chunks`` timed ones; (median seconds, all times)."""
-    state, m = chunk(state)
-    jax.block_until_ready((state, m))
-    times = []
+    return time_chunks_interleaved({"": (chunk, state)}, chunks)[""]
+
+
+def time_chunks_interleaved(runs: dict, chunks: int) -> dict[str, tuple[float, list[float]]]:
+    """``runs``: name -> (compiled chunk, state). Each run's warm-up chunk untimed, then ``chunks`` rounds of
+    one timed chunk per run in turn, so that a drift in the host's speed falls on every run alike; name ->
+    (median seconds, all times)."""
+    states, times = {}, {name: [] for name in runs}
+    for name, (chunk, state) in runs.items():
+        states[name], m = chunk(state)
+        jax.block_until_ready((states[name], m))
     for _ in range(chunks):
-        t = time.perf_counter()
-        state, m = chunk(state)
-        jax.block_until_ready((state, m))
-        times.append(time.perf_counter() - t)
-    return sorted(times)[len(times) // 2], times
+        for name, (chunk, _) in runs.items():
+            t = time.perf_counter()
+            states[name], m = chunk(states[name])
+            jax.block_until_ready((states[name], m))
+            times[name].append(time.perf_counter() - t)
+    return {name: (sorted(t)[len(t) // 2], t) for name, t in times.items()}
 
 
 def measure(algo: str, env: str, seeds: int, chunks: int, eval_every: int, num_envs: int,
