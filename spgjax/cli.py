@@ -45,8 +45,8 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, title: str) 
         hint = hints[field.name]
         origin = typing.get_origin(hint)
         kwargs: dict[str, Any] = {}
-        if hint is bool:
-            kwargs.update(action="store_const", const=True)
+        if hint is bool:  # --flag / --no-flag: a field whose default is True can still be turned off
+            kwargs.update(action=argparse.BooleanOptionalAction)
         elif origin is tuple:
             kwargs.update(nargs="+", type=int, metavar="N")
         elif origin is typing.Literal:

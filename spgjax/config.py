@@ -123,8 +123,8 @@ class TrainConfig:
     """SPG search mode: sequential hill climbing (thesis Alg. 4), parallel (all M around the start, one B x M critic call), chunked (K rounds of M/K)."""
     search_rounds: int = 2
     """SPG chunked search: number of rounds K (M must be a multiple of K)."""
-    search_unroll: bool = False
-    """SPG search: unroll its rounds into straight-line code (same results; benchmarks/RESULTS.md times both)."""
+    search_unroll: bool = True
+    """SPG search: unroll its rounds into straight-line code (same results to float rounding; on an H100 it cut the SPG update at M = 8 from 272 to 217 us at batch 64, benchmarks/RESULTS.md; --no-search-unroll keeps the rolled loop)."""
     search_critic: Literal["q1", "min"] = "q1"
     """SPG search with twin critics: score candidates by Q1 or by min(Q1, Q2)."""
     spgr_normalizer: Literal["q_astar", "q_mu"] = "q_astar"

@@ -155,3 +155,16 @@ def test_preset_applies_under_explicit_flags(tmp_path):
 def test_unknown_preset(tmp_path):
     result = run(["--preset", "table9.9", "--out", str(tmp_path / "x")])
     assert result.returncode == 2 and "table7.2-spg" in result.stderr and len(result.stderr.splitlines()) == 1
+
+
+def test_bool_flags_turn_on_and_off():
+    """A bool field gets --flag and --no-flag, so a default of True (search_unroll) can be turned off."""
+    from spgjax import resolve
+    from spgjax.cli import build_parser, config_overrides
+
+    parser = build_parser()
+    assert config_overrides(parser.parse_args([])).get("search_unroll") is None
+    assert resolve({})[0].search_unroll is True
+    off = config_overrides(parser.parse_args(["--no-search-unroll", "--per"]))
+    assert off["search_unroll"] is False and off["per"] is True
+    assert resolve(off)[0].search_unroll is False
