@@ -146,7 +146,12 @@ def flops_per_update(variant: str, num_samples: int, batch: int) -> float | None
     ``lax.cond`` and is counted as taken. None where this jax gives no count.
     """
     one, carry, key, _ = one_update(variant, num_samples, batch, unroll=True)
-    cost = jax.jit(one).lower(carry, key).cost_analysis()
+    # Lowered for the CPU wherever this runs: the count is of the program, not of a device, and jax 0.11.2
+    # gave no count for a GPU lowering (the first H100 run's file has none).
+    try:
+        cost = jax.jit(one).trace(carry, key).lower(lowering_platforms=("cpu",)).cost_analysis()
+    except Exception:  # a jax without trace/lowering_platforms or cost analysis: no count, not a failed run
+        return None
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost  # older jax: one dict per computation
     return float(cost["flops"]) if cost and "flops" in cost else None
 
