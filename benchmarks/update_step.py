@@ -9,9 +9,10 @@ keeps TD3's delayed actor step at its average share. Compilation is timed apart.
 setting is compiled first and the settings are then timed in turn, one call each per round, so that a host
 whose speed drifts slows all of them alike (the CPU figures are measured so).
 
-Variants: ddpg, td3, spg-sequential (and -unrolled: its rounds unrolled), spg-parallel, spg-chunked (K = 2),
-spg-td3, spgr-td3 (sequential search, the thesis' form), and search-{sequential,sequential-unrolled,parallel,
-chunked}: ``spg_search`` vmapped across the batch with SPG's critic, nothing else.
+Variants: ddpg, td3, spg-sequential (XLA's rolled loop, ``--no-search-unroll``) and spg-sequential-unrolled
+(its rounds unrolled, spgjax's default since the first H100 run), spg-parallel, spg-chunked (K = 2), spg-td3,
+spgr-td3 (sequential search, rolled), and search-{sequential,sequential-unrolled,parallel,chunked}:
+``spg_search`` vmapped across the batch with SPG's critic, nothing else.
 
     python benchmarks/update_step.py --quick --interleave --out benchmarks/results/cpu_update_step.json  # CPU
     python benchmarks/update_step.py --out $OUT/gpu_update_step.json                                    # GPU
@@ -249,7 +250,8 @@ def main() -> None:
     parser.add_argument("--interleave", action="store_true",
                         help="compile every setting first, then time them in turn, one call each per round (for a "
                              "noisy host; the JSON is written once, at the end)")
-    parser.add_argument("--out", default=None, help="JSON file to write (rewritten after every row)")
+    parser.add_argument("--out", default=None,
+                        help="JSON file to write (rewritten after every row; with --interleave, once at the end)")
     args = parser.parse_args()
     if args.updates_per_call < 1 or args.repeats < 1 or min(args.samples) < 1 or min(args.batches) < 1:
         parser.error("--updates-per-call, --repeats, --samples and --batches must be positive")
