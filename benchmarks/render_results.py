@@ -131,32 +131,30 @@ def _device(data: dict) -> str:
 
 def gpu_targets_section() -> list[str]:
     """One row per measured figure of a stated GPU target (issues 4 and 5), gathered from the GPU files."""
+    def gpu_files(pattern: str) -> list[dict]:
+        return [data for data in _load(pattern) if data["meta"]["platform"] == "gpu"]
+
     rows = []  # (target, measured, met, device)
-    for data in _load("*update_step*.json"):
-        if data["meta"]["platform"] == "gpu":
-            for label, b, ratio, bound, _ in update_ratios(data["results"]):
-                if bound is not None:
-                    rows.append((f"{label} <= {bound}x", f"{ratio:.2f}x at batch {b}", ratio <= bound, _device(data)))
-    for data in _load("*rejax*.json"):
-        if data["meta"]["platform"] == "gpu":
-            for theirs in data["results"][1::2]:
-                ratio = theirs["spgjax_over_rejax"]
-                rows.append(("spgjax TD3 >= 1.5x Rejax TD3 steps/s", f"{ratio:.2f}x at {theirs['seeds']} seed(s)",
-                             ratio >= 1.5, _device(data)))
-    for data in _load("*throughput*.json"):
-        if data["meta"]["platform"] == "gpu":
-            for r in data["results"]:
-                if r["seeds"] == 64:
-                    rows.append(("64-seed sweep >= 150,000 aggregate steps/s",
-                                 f"{r['steps_per_s_total']:,.0f} ({r['algo']}, {r['env']}, num_envs {r['num_envs']})",
-                                 r["steps_per_s_total"] >= 150_000, _device(data)))
-    for data in _load("*pointgoal_envs*.json"):
-        if data["meta"]["platform"] == "gpu":
-            for r in data["results"]:
-                if r["level"] == 2 and not r.get("vase_vase_contacts"):
-                    rows.append(("PointGoal level 2 >= 1,000,000 steps/s",
-                                 f"{r['steps_per_s']:,.0f} at {r['num_envs']} envs", r["steps_per_s"] >= 1e6,
-                                 _device(data)))
+    for data in gpu_files("*update_step*.json"):
+        for label, b, ratio, bound, _ in update_ratios(data["results"]):
+            if bound is not None:
+                rows.append((f"{label} <= {bound}x", f"{ratio:.2f}x at batch {b}", ratio <= bound, _device(data)))
+    for data in gpu_files("*rejax*.json"):
+        for theirs in data["results"][1::2]:
+            ratio = theirs["spgjax_over_rejax"]
+            rows.append(("spgjax TD3 >= 1.5x Rejax TD3 steps/s", f"{ratio:.2f}x at {theirs['seeds']} seed(s)",
+                         ratio >= 1.5, _device(data)))
+    for data in gpu_files("*throughput*.json"):
+        for r in data["results"]:
+            if r["seeds"] == 64:
+                rows.append(("64-seed sweep >= 150,000 aggregate steps/s",
+                             f"{r['steps_per_s_total']:,.0f} ({r['algo']}, {r['env']}, num_envs {r['num_envs']})",
+                             r["steps_per_s_total"] >= 150_000, _device(data)))
+    for data in gpu_files("*pointgoal_envs*.json"):
+        for r in data["results"]:
+            if r["level"] == 2 and not r.get("vase_vase_contacts"):
+                rows.append(("PointGoal level 2 >= 1,000,000 steps/s", f"{r['steps_per_s']:,.0f} at {r['num_envs']} envs",
+                             r["steps_per_s"] >= 1e6, _device(data)))
     out = ["## GPU targets", ""]
     if not rows:
         return out + ["No GPU figures yet. The GPU commands are in `benchmarks/run_all.sh` and in each script's "

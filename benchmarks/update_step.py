@@ -12,7 +12,7 @@ whose speed drifts slows all of them alike (the CPU figures are measured so).
 Variants: ddpg, td3, spg-sequential (XLA's rolled loop, ``--no-search-unroll``) and spg-sequential-unrolled
 (its rounds unrolled, spgjax's default since the first H100 run), spg-parallel, spg-chunked (K = 2), spg-td3,
 spgr-td3 (sequential search, rolled), and search-{sequential,sequential-unrolled,parallel,chunked}:
-``spg_search`` vmapped across the batch with SPG's critic, nothing else.
+``agents.batched_search`` with SPG's critic, nothing else.
 
     python benchmarks/update_step.py --quick --interleave --out benchmarks/results/cpu_update_step.json  # CPU
     python benchmarks/update_step.py --out $OUT/gpu_update_step.json                                    # GPU
@@ -34,10 +34,10 @@ from common import run_meta, write_results  # noqa: E402
 from render_results import update_ratios  # noqa: E402
 
 from spgjax import resolve  # noqa: E402
-from spgjax.agents import init_agent, make_spec, make_update  # noqa: E402
+from spgjax.agents import batched_search, init_agent, make_spec, make_update  # noqa: E402
 from spgjax.networks import make_networks  # noqa: E402
 from spgjax.replay import Transition  # noqa: E402
-from spgjax.search import search_rounds, spg_search  # noqa: E402
+from spgjax.search import search_rounds  # noqa: E402
 from spgjax.train import hparams_to_arrays  # noqa: E402
 
 OBS_SIZE, ACTION_SIZE = 18, 6  # brax halfcheetah
@@ -99,14 +99,8 @@ def one_update(variant: str, num_samples: int, batch: int, unroll: bool | None =
             total = carry
             policy = networks.actor_apply(agent.actor_params, data.obs)
             noise = jax.random.normal(key, (batch, num_samples, ACTION_SIZE))
-
-            def search(obs, mu, stored, eps):
-                def q(actions):
-                    return networks.critic_apply(agent.critic_params, jnp.broadcast_to(obs, actions.shape[:-1] + obs.shape),
-                                                 actions)[0]
-                return spg_search(q, mu, stored, eps, hp.sigma2_start, rounds, config.search_unroll)
-
-            found = jax.vmap(search)(data.obs, policy, data.action, noise)
+            found = batched_search(networks, agent.critic_params, data.obs, policy, data.action, noise,
+                                   hp.sigma2_start, rounds, config.search_unroll, config.search_critic)
             # Summed into the carry so that nothing of the search is dead code.
             return total + jnp.sum(found.action) + jnp.sum(found.q_best), None
 

@@ -18,7 +18,7 @@ from spgjax import ops
 from spgjax.config import TrainConfig
 from spgjax.networks import Networks
 from spgjax.replay import Transition
-from spgjax.search import linear_schedule, search_rounds, spg_search
+from spgjax.search import SearchResult, linear_schedule, search_rounds, spg_search
 
 
 @struct.dataclass
@@ -90,6 +90,25 @@ def dpg_actor_loss(networks: Networks) -> ActorLoss:
     return loss
 
 
+def batched_search(networks: Networks, critic_params, obs: jax.Array, mu: jax.Array, stored: jax.Array,
+                   noise: jax.Array, sigma2: jax.Array, rounds: int, unroll: bool = False,
+                   search_critic: str = "q1") -> SearchResult:
+    """``search.spg_search`` of every row of a batch (obs [B, O], mu and stored [B, A], noise [B, M, A]),
+    candidates scored by Q_1 (``search_critic="q1"``) or by min(Q_1, Q_2) (``"min"``)."""
+
+    def q_for_state(obs_row):
+        def q(actions):  # actions [..., A] -> Q [...]
+            obs_b = jnp.broadcast_to(obs_row, actions.shape[:-1] + obs_row.shape)
+            if search_critic == "q1":  # the first critic alone (networks.q1_apply), not both and discard one
+                return networks.q1_apply(critic_params, obs_b, actions)
+            return jnp.min(networks.critic_apply(critic_params, obs_b, actions), axis=0)
+
+        return q
+
+    return jax.vmap(lambda o, m, a, n: spg_search(q_for_state(o), m, a, n, sigma2, rounds, unroll))(
+        obs, mu, stored, noise)
+
+
 def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_critic: str = "q1",
                    regularised: bool = False, normalizer: str = "q_astar", unroll: bool = False) -> ActorLoss:
     """SPG's actor objective: regress mu(s) onto the searched a* (eq. 4.3), or SPGR's (eq. 7.1 and 7.2).
@@ -103,23 +122,13 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
     search found nothing better have a* = mu(s) and contribute no regression gradient.
     """
 
-    def q_for_state(critic_params, obs):
-        def q(actions):  # actions [..., A] -> Q [...]
-            obs_b = jnp.broadcast_to(obs, actions.shape[:-1] + obs.shape)
-            if search_critic == "q1":  # the first critic alone (networks.q1_apply), not both and discard one
-                return networks.q1_apply(critic_params, obs_b, actions)
-            return jnp.min(networks.critic_apply(critic_params, obs_b, actions), axis=0)
-
-        return q
-
     def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key):
         policy = networks.actor_apply(actor_params, batch.obs)  # [B, A]
         sigma2 = linear_schedule(hparams.sigma2_start, hparams.sigma2_end, hparams.sigma2_decay_steps,
                                  num_updates.astype(jnp.float32))
         noise = jax.random.normal(key, (policy.shape[0], num_samples, policy.shape[1]))
-        found = jax.vmap(lambda obs, mu, stored, eps: spg_search(
-            q_for_state(search_critic_params, obs), mu, stored, eps, sigma2, rounds, unroll))(
-            batch.obs, policy, batch.action, noise)
+        found = batched_search(networks, search_critic_params, batch.obs, policy, batch.action, noise, sigma2, rounds,
+                               unroll, search_critic)
         target = jax.lax.stop_gradient(found.action)
         regression = jnp.mean(jnp.sum(jnp.square(policy - target), axis=-1))
         improved = jnp.mean(found.improved.astype(jnp.float32))
