@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 
@@ -151,6 +152,70 @@ def flops_per_update(variant: str, num_samples: int, batch: int) -> float | None
     return float(cost["flops"]) if cost and "flops" in cost else None
 
 
+# HLO instructions that launch no kernel of their own (views, tuples, loop plumbing).
+_NO_KERNEL = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "after-all", "partition-id",
+              "replica-id", "opt-barrier", "add-dependency", "domain", "while", "conditional", "call"}
+_INSTRUCTION = re.compile(r"^\s+(?:ROOT\s+)?%?[\w.\-]+\s*=\s*.*?\s([a-z][\w\-]*)\(")
+_HEADER = re.compile(r"^(?:ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
+
+
+def kernels_per_update(hlo_text: str, updates_per_call: int) -> dict | None:
+    """Kernels one update launches, counted in the compiled (optimised, fused) HLO of a call.
+
+    Every instruction of a non-fused computation that is not plumbing (``_NO_KERNEL``) is one kernel: a
+    fusion, a library call (cuBLAS GEMM), a copy. A while loop counts its body and condition times its known
+    trip count (a rolled search round is one trip) and adds a device-to-host copy of the loop predicate per
+    trip, counted in ``loop_trips``; a conditional counts its largest branch (TD3's delayed actor step as
+    taken). The update is the body of the call's scan of ``updates_per_call`` steps; None if it is not found. On a
+    CPU, threefry's rounds are while loops too (a GPU build fuses them).
+    """
+    computations: dict[str, list[str]] = {}
+    current = None
+    for line in hlo_text.splitlines():
+        header = _HEADER.match(line)
+        if header and not line.startswith((" ", "HloModule")):
+            current = computations.setdefault(header.group(1), [])
+        elif current is not None and line.startswith(" "):
+            current.append(line)
+
+    def attr(line: str, name: str) -> list[str]:
+        m = re.search(name + r"=\{([^}]*)\}", line) or re.search(name + r"=(%?[\w.\-]+)", line)
+        return [c.strip().lstrip("%") for c in m.group(1).split(",")] if m else []
+
+    def count(name: str) -> tuple[int, int]:
+        kernels = trips = 0
+        for line in computations.get(name, []):
+            m = _INSTRUCTION.match(line)
+            op = m.group(1) if m else ""
+            if op == "while":
+                n = re.search(r'"known_trip_count":\{"n":"(\d+)"', line)
+                n = int(n.group(1)) if n else 1
+                body = [count(c) for c in attr(line, "body") + attr(line, "condition")]
+                kernels += n * sum(k for k, _ in body)
+                trips += n * (1 + sum(t for _, t in body))
+            elif op == "conditional":
+                branches = [count(c) for c in attr(line, "branch_computations")
+                            + attr(line, "true_computation") + attr(line, "false_computation")]
+                kernels += max((k for k, _ in branches), default=0)
+                trips += max((t for _, t in branches), default=0)
+            elif op == "call":
+                k, t = count((attr(line, "to_apply") or [""])[0])
+                kernels, trips = kernels + k, trips + t
+            elif op and op not in _NO_KERNEL:
+                kernels += 1
+        return kernels, trips
+
+    for line in hlo_text.splitlines():
+        # The scan of build()'s step: a while of updates_per_call trips at the top level of jit(step).
+        if (" while(" in line and 'op_name="jit(step)/while"' in line
+                and f'"known_trip_count":{{"n":"{updates_per_call}"}}' in line):
+            kernels, trips = count(attr(line, "body")[0])
+            cond_kernels, _ = count(attr(line, "condition")[0])
+            return dict(kernels=kernels + cond_kernels, loop_trips=trips)
+    return None
+
+
+
 class Setting:
     """One compiled (variant, M, batch) setting, ready to be timed call by call."""
 
@@ -164,6 +229,7 @@ class Setting:
         self.compiled = step.lower(self.carry, self.keys[0]).compile()
         self.compile_s = time.perf_counter() - t0
         self.flops = flops_per_update(variant, max(num_samples, 1), batch)
+        self.kernels = kernels_per_update(self.compiled.as_text(), updates_per_call)
         self.carry = self.compiled(self.carry, self.keys[0])  # first run: allocation and autotuning, untimed
         jax.block_until_ready(self.carry)
         self.times: list[float] = []
@@ -183,7 +249,9 @@ class Setting:
                     networks=f"{'-'.join(map(str, config.actor_hidden))}", num_critics=config.num_critics,
                     search=config.search, unrolled=config.search_unroll, median_us=per * times[len(times) // 2],
                     p10_us=per * times[len(times) // 10], p90_us=per * times[(9 * len(times)) // 10],
-                    compile_s=self.compile_s, flops_per_update=self.flops)
+                    compile_s=self.compile_s, flops_per_update=self.flops,
+                    kernels_per_update=None if self.kernels is None else self.kernels["kernels"],
+                    loop_trips_per_update=None if self.kernels is None else self.kernels["loop_trips"])
 
 
 def measure(variant: str, num_samples: int, batch: int, updates_per_call: int, repeats: int) -> dict:
