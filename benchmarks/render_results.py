@@ -92,6 +92,16 @@ def update_step_section(data: dict) -> list[str]:
         out.append(f"| {label} | {b} | {ratio:.2f}x | {'-' if bound is None else f'<= {bound}x'} | {met} | "
                    f"{'-' if flops is None else f'{flops:.2f}x'} |")
     out.append("")
+    counted = [r for r in results if r.get("kernels_per_update") and r["batch"] == min(x["batch"] for x in results)]
+    if counted:
+        out += ["Kernels per update, counted in the compiled HLO of the scanned update (`kernels_per_update`: every "
+                "fusion, library call and copy, a while body times its trip count), at the smallest batch. Loop trips: "
+                "iterations of while loops inside one update; on a GPU each one waits for its predicate on the host.",
+                "", "| variant | M | batch | kernels | loop trips | us per update | us per kernel |", "|---|---|---|---|---|---|---|"]
+        for r in counted:
+            out.append(f"| {r['variant']} | {r['num_samples'] or '-'} | {r['batch']} | {r['kernels_per_update']} | "
+                       f"{r['loop_trips_per_update']} | {r['median_us']:.0f} | {r['median_us'] / r['kernels_per_update']:.2f} |")
+        out.append("")
     os.makedirs(PLOTS, exist_ok=True)
     fig, (ax_m, ax_b) = plt.subplots(1, 2, figsize=(14, 4.5))
     sweep_batch = min(r["batch"] for r in results)
