@@ -95,12 +95,13 @@ def update_step_section(data: dict) -> list[str]:
     counted = [r for r in results if r.get("kernels_per_update") and r["batch"] == min(x["batch"] for x in results)]
     if counted:
         out += ["Kernels per update, counted in the compiled HLO of the scanned update (`kernels_per_update`: every "
-                "fusion, library call and copy, a while body times its trip count), at the smallest batch. Loop trips: "
-                "iterations of while loops inside one update; on a GPU each one waits for its predicate on the host.",
-                "", "| variant | M | batch | kernels | loop trips | us per update | us per kernel |", "|---|---|---|---|---|---|---|"]
+                "fusion, library call and copy, a while body times its trip count), at the smallest batch. Predicates: "
+                "while-loop trips and conditionals in one update, each of which a GPU reads back to the host before "
+                "it goes on (unless XLA puts the loop in a CUDA graph); a CPU build also loops over threefry's rounds.",
+                "", "| variant | M | batch | kernels | predicates | us per update | us per kernel |", "|---|---|---|---|---|---|---|"]
         for r in counted:
             out.append(f"| {r['variant']} | {r['num_samples'] or '-'} | {r['batch']} | {r['kernels_per_update']} | "
-                       f"{r['loop_trips_per_update']} | {r['median_us']:.0f} | {r['median_us'] / r['kernels_per_update']:.2f} |")
+                       f"{r['predicates_per_update']} | {r['median_us']:.0f} | {r['median_us'] / r['kernels_per_update']:.2f} |")
         out.append("")
     os.makedirs(PLOTS, exist_ok=True)
     fig, (ax_m, ax_b) = plt.subplots(1, 2, figsize=(14, 4.5))

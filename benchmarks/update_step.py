@@ -164,9 +164,9 @@ def kernels_per_update(hlo_text: str, updates_per_call: int) -> dict | None:
 
     Every instruction of a non-fused computation that is not plumbing (``_NO_KERNEL``) is one kernel: a
     fusion, a library call (cuBLAS GEMM), a copy. A while loop counts its body and condition times its known
-    trip count (a rolled search round is one trip) and adds a device-to-host copy of the loop predicate per
-    trip, counted in ``loop_trips``; a conditional counts its largest branch (TD3's delayed actor step as
-    taken). The update is the body of the call's scan of ``updates_per_call`` steps; None if it is not found. On a
+    trip count (a rolled search round is one trip); a conditional counts its largest branch (TD3's delayed
+    actor step as taken). ``predicates`` counts the loop trips and conditionals: on a GPU each one reads its
+    predicate back to the host before the next kernel can be chosen (unless XLA puts it in a CUDA graph). The update is the body of the call's scan of ``updates_per_call`` steps; None if it is not found. On a
     CPU, threefry's rounds are while loops too (a GPU build fuses them).
     """
     computations: dict[str, list[str]] = {}
@@ -197,7 +197,7 @@ def kernels_per_update(hlo_text: str, updates_per_call: int) -> dict | None:
                 branches = [count(c) for c in attr(line, "branch_computations")
                             + attr(line, "true_computation") + attr(line, "false_computation")]
                 kernels += max((k for k, _ in branches), default=0)
-                trips += max((t for _, t in branches), default=0)
+                trips += 1 + max((t for _, t in branches), default=0)
             elif op == "call":
                 k, t = count((attr(line, "to_apply") or [""])[0])
                 kernels, trips = kernels + k, trips + t
@@ -211,7 +211,7 @@ def kernels_per_update(hlo_text: str, updates_per_call: int) -> dict | None:
                 and f'"known_trip_count":{{"n":"{updates_per_call}"}}' in line):
             kernels, trips = count(attr(line, "body")[0])
             cond_kernels, _ = count(attr(line, "condition")[0])
-            return dict(kernels=kernels + cond_kernels, loop_trips=trips)
+            return dict(kernels=kernels + cond_kernels, predicates=trips)
     return None
 
 
@@ -251,7 +251,7 @@ class Setting:
                     p10_us=per * times[len(times) // 10], p90_us=per * times[(9 * len(times)) // 10],
                     compile_s=self.compile_s, flops_per_update=self.flops,
                     kernels_per_update=None if self.kernels is None else self.kernels["kernels"],
-                    loop_trips_per_update=None if self.kernels is None else self.kernels["loop_trips"])
+                    predicates_per_update=None if self.kernels is None else self.kernels["predicates"])
 
 
 def measure(variant: str, num_samples: int, batch: int, updates_per_call: int, repeats: int) -> dict:

@@ -219,7 +219,12 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
         # TD3's delay: the actor and the targets follow the critic every policy_delay-th update (counted
         # after this critic update, so update 2, 4, ... with delay 2). DDPG: delay 1, every update.
         do_actor = (agent.num_updates % spec.policy_delay) == 0
-        agent, (a_loss, improved) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
+        if spec.policy_delay == 1:
+            # Every update: no lax.cond. XLA keeps a conditional even when its predicate is always true, and on
+            # a GPU a conditional reads its predicate back to the host before it can pick a branch.
+            agent, (a_loss, improved) = actor_step(agent)
+        else:
+            agent, (a_loss, improved) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
         metrics = UpdateMetrics(critic_loss=c_loss, actor_loss=a_loss, q_mean=jnp.mean(qs[0]),
                                 actor_updated=do_actor.astype(jnp.float32), improved=improved)
         # Priorities for a prioritised buffer: the first critic's absolute TD error.
