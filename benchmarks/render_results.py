@@ -159,7 +159,8 @@ def gpu_targets_section() -> list[str]:
         for r in data["results"]:
             if r["seeds"] == 64:
                 rows.append(("64-seed sweep >= 150,000 aggregate steps/s",
-                             f"{r['steps_per_s_total']:,.0f} ({r['algo']}, {r['env']}, num_envs {r['num_envs']})",
+                             f"{r['steps_per_s_total']:,.0f} ({r['algo']}, {r['env']}, num_envs {r['num_envs']}, "
+                             f"replay ratio {r['updates_per_step']:g})",
                              r["steps_per_s_total"] >= 150_000, _device(data)))
     for data in gpu_files("*pointgoal_envs*.json"):
         for r in data["results"]:
@@ -188,11 +189,12 @@ def main() -> None:
             "Compilation apart; the first chunk (the warm-up) untimed; median of the timed chunks.", ""]
     for data in _load("*throughput*.json"):
         out += [_meta_line(data), "",
-                "| algo | env | seeds | num_envs | batch | networks | steps/s (all seeds) | steps/s per seed | compile s "
-                "| chunk temp MB | device peak MB |",
-                "|---|---|---|---|---|---|---|---|---|---|---|"]
+                "| algo | env | seeds | num_envs | replay ratio | batch | networks | steps/s (all seeds) | steps/s per seed "
+                "| compile s | chunk temp MB | device peak MB |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in data["results"]:
-            out.append(f"| {r['algo']} | {r['env']} | {r['seeds']} | {r['num_envs']} | {r['batch_size']} | "
+            out.append(f"| {r['algo']} | {r['env']} | {r['seeds']} | {r['num_envs']} | {r['updates_per_step']:g} | "
+                       f"{r['batch_size']} | "
                        f"{'-'.join(map(str, r['actor_hidden']))} | {r['steps_per_s_total']:.0f} | "
                        f"{r['steps_per_s_per_seed']:.0f} | {r['compile_s']:.1f} | {_mb(r, 'temp_mb')} | "
                        f"{_mb(r, 'device_peak_mb')} |")
