@@ -123,8 +123,12 @@ def update_step_section(data: dict) -> list[str]:
     ax_b.set(xscale="log", yscale="log", xlabel="batch", ylabel="us per update", title="cost against batch, M = 8")
     for ax in (ax_m, ax_b):
         ax.grid(True, which="both", alpha=0.3)
-    handles, labels = ax_b.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="center right", fontsize=7)
+    # Both panels' lines in one legend (the search alone appears only in the M panel).
+    legend = {}
+    for ax in (ax_b, ax_m):
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            legend.setdefault(label, handle)
+    fig.legend(list(legend.values()), list(legend), loc="center right", fontsize=7)
     m = data["meta"]
     fig.suptitle(f"{m['device']}, jax {m['jax']}, {m['date']}", fontsize=9)
     fig.tight_layout(rect=(0, 0, 0.84, 1))
@@ -140,39 +144,46 @@ def _device(data: dict) -> str:
     return f"{m['device']}, jax {m['jax']}, {m['date']}"
 
 
+def _source(data: dict) -> str:
+    return f"{_device(data)}, `{os.path.basename(data['file'])}`"
+
+
 def gpu_targets_section() -> list[str]:
     """One row per measured figure of a stated GPU target (issues 4 and 5), gathered from the GPU files."""
     def gpu_files(pattern: str) -> list[dict]:
         return [data for data in _load(pattern) if data["meta"]["platform"] == "gpu"]
 
-    rows = []  # (target, measured, met, device)
+    rows = []  # (target, measured, met, device and raw file)
     for data in gpu_files("*update_step*.json"):
         for label, b, ratio, bound, _ in update_ratios(data["results"]):
             if bound is not None:
-                rows.append((f"{label} <= {bound}x", f"{ratio:.2f}x at batch {b}", ratio <= bound, _device(data)))
+                rows.append((f"{label} <= {bound}x", f"{ratio:.2f}x at batch {b}", ratio <= bound, _source(data)))
     for data in gpu_files("*rejax*.json"):
         for theirs in data["results"][1::2]:
             ratio = theirs["spgjax_over_rejax"]
             rows.append(("spgjax TD3 >= 1.5x Rejax TD3 steps/s", f"{ratio:.2f}x at {theirs['seeds']} seed(s)",
-                         ratio >= 1.5, _device(data)))
+                         ratio >= 1.5, _source(data)))
     for data in gpu_files("*throughput*.json"):
         for r in data["results"]:
             if r["seeds"] == 64:
                 rows.append(("64-seed sweep >= 150,000 aggregate steps/s",
                              f"{r['steps_per_s_total']:,.0f} ({r['algo']}, {r['env']}, num_envs {r['num_envs']}, "
                              f"replay ratio {r['updates_per_step']:g})",
-                             r["steps_per_s_total"] >= 150_000, _device(data)))
+                             r["steps_per_s_total"] >= 150_000, _source(data)))
     for data in gpu_files("*pointgoal_envs*.json"):
         for r in data["results"]:
             if r["level"] == 2 and not r.get("vase_vase_contacts"):
                 rows.append(("PointGoal level 2 >= 1,000,000 steps/s", f"{r['steps_per_s']:,.0f} at {r['num_envs']} envs",
-                             r["steps_per_s"] >= 1e6, _device(data)))
+                             r["steps_per_s"] >= 1e6, _source(data)))
     out = ["## GPU targets", ""]
     if not rows:
         return out + ["No GPU figures yet. The GPU commands are in `benchmarks/run_all.sh` and in each script's "
                       "docstring.", ""]
-    out += ["Every measured figure of a stated target, from the sections below.", "",
-            "| target | measured | met | device |", "|---|---|---|---|"]
+    out += ["Every measured figure of a stated target, from the sections below. Each file is one run on one "
+            "machine; the update-step times of one run spread by about +-10% between its p10 and p90 (see below), "
+            "and two runs on two machines differ further (compare the rows the update-step files share), so a ratio "
+            "within about 10% of its bound can be met in one run and missed in another.", "",
+            "| target | measured | met | device, raw file |", "|---|---|---|---|"]
     out += [f"| {t} | {v} | {'yes' if met else 'no'} | {d} |" for t, v, met, d in rows]
     return out + [""]
 

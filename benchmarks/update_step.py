@@ -145,7 +145,10 @@ def flops_per_update(variant: str, num_samples: int, batch: int) -> float | None
     # Lowered for the CPU wherever this runs: the count is of the program, not of a device, and jax 0.11.2
     # gave no count for a GPU lowering (the first H100 run's file has none).
     try:
-        cost = jax.jit(one).trace(carry, key).lower(lowering_platforms=("cpu",)).cost_analysis()
+        # Abstract arguments: arrays already placed on a GPU cannot be lowered for the CPU (the H100 run of
+        # 2026-12-15 recorded no count when the concrete carry was passed).
+        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), (carry, key))
+        cost = jax.jit(one).trace(*abstract).lower(lowering_platforms=("cpu",)).cost_analysis()
     except Exception:  # a jax without trace/lowering_platforms or cost analysis: no count, not a failed run
         return None
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost  # older jax: one dict per computation
