@@ -98,10 +98,12 @@ def update_step_section(data: dict) -> list[str]:
                 "fusion, library call and copy, a while body times its trip count), at the smallest batch. Predicates: "
                 "while-loop trips and conditionals in one update, each of which a GPU reads back to the host before "
                 "it goes on (unless XLA puts the loop in a CUDA graph); a CPU build also loops over threefry's rounds.",
-                "", "| variant | M | batch | kernels | predicates | us per update | us per kernel |", "|---|---|---|---|---|---|---|"]
+                "", "| variant | M | batch | kernels | predicates | us per update | us per kernel |",
+                "|---|---|---|---|---|---|---|"]
         for r in counted:
+            per_kernel = r["median_us"] / r["kernels_per_update"]
             out.append(f"| {r['variant']} | {r['num_samples'] or '-'} | {r['batch']} | {r['kernels_per_update']} | "
-                       f"{r['predicates_per_update']} | {r['median_us']:.0f} | {r['median_us'] / r['kernels_per_update']:.2f} |")
+                       f"{r['predicates_per_update']} | {r['median_us']:.0f} | {per_kernel:.2f} |")
         out.append("")
     os.makedirs(PLOTS, exist_ok=True)
     fig, (ax_m, ax_b) = plt.subplots(1, 2, figsize=(14, 4.5))

@@ -145,8 +145,8 @@ def flops_per_update(variant: str, num_samples: int, batch: int) -> float | None
     # Lowered for the CPU wherever this runs: the count is of the program, not of a device, and jax 0.11.2
     # gave no count for a GPU lowering (the first H100 run's file has none).
     try:
-        # Abstract arguments: arrays already placed on a GPU cannot be lowered for the CPU (the H100 run of
-        # 2026-12-15 recorded no count when the concrete carry was passed).
+        # Abstract arguments: the H100 run of 2026-12-15 recorded no count when the concrete carry, already
+        # placed on the GPU, was passed to a CPU lowering (this form works on the CPU; not yet re-run on a GPU).
         abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), (carry, key))
         cost = jax.jit(one).trace(*abstract).lower(lowering_platforms=("cpu",)).cost_analysis()
     except Exception:  # a jax without trace/lowering_platforms or cost analysis: no count, not a failed run
@@ -168,9 +168,10 @@ def kernels_per_update(hlo_text: str, updates_per_call: int) -> dict | None:
     Every instruction of a non-fused computation that is not plumbing (``_NO_KERNEL``) is one kernel: a
     fusion, a library call (cuBLAS GEMM), a copy. A while loop counts its body and condition times its known
     trip count (a rolled search round is one trip); a conditional counts its largest branch (TD3's delayed
-    actor step as taken). ``predicates`` counts the loop trips and conditionals: on a GPU each one reads its
-    predicate back to the host before the next kernel can be chosen (unless XLA puts it in a CUDA graph). The update is the body of the call's scan of ``updates_per_call`` steps; None if it is not found. On a
-    CPU, threefry's rounds are while loops too (a GPU build fuses them).
+    actor step as taken). ``predicates`` counts the loop trips and conditionals: in XLA's GPU runtime each
+    one copies its predicate to the host before the next kernel can be chosen (unless the loop is put in a
+    CUDA graph). On a CPU, threefry's rounds are while loops too (a GPU build fuses them). The update is the
+    body of the call's scan of ``updates_per_call`` steps; None if that scan is not found.
     """
     computations: dict[str, list[str]] = {}
     current = None
@@ -216,7 +217,6 @@ def kernels_per_update(hlo_text: str, updates_per_call: int) -> dict | None:
             cond_kernels, _ = count(attr(line, "condition")[0])
             return dict(kernels=kernels + cond_kernels, predicates=trips)
     return None
-
 
 
 class Setting:
