@@ -92,7 +92,8 @@ def update_step_section(data: dict) -> list[str]:
         out.append(f"| {label} | {b} | {ratio:.2f}x | {'-' if bound is None else f'<= {bound}x'} | {met} | "
                    f"{'-' if flops is None else f'{flops:.2f}x'} |")
     out.append("")
-    counted = [r for r in results if r.get("kernels_per_update") and r["batch"] == min(x["batch"] for x in results)]
+    smallest_batch = min(r["batch"] for r in results)
+    counted = [r for r in results if r.get("kernels_per_update") and r["batch"] == smallest_batch]
     if counted:
         out += ["Kernels per update, counted in the compiled HLO of the scanned update (`kernels_per_update`: every "
                 "fusion, library call and copy, a while body times its trip count), at the smallest batch. Predicates: "
@@ -107,13 +108,12 @@ def update_step_section(data: dict) -> list[str]:
         out.append("")
     os.makedirs(PLOTS, exist_ok=True)
     fig, (ax_m, ax_b) = plt.subplots(1, 2, figsize=(14, 4.5))
-    sweep_batch = min(r["batch"] for r in results)
     colours = plt.get_cmap("tab20")
     for i, v in enumerate(variants):
         # One colour per variant in both panels; the search alone dashed.
         style = dict(marker="o", color=colours(i % 20), linestyle="--" if v.startswith("search-") else "-", label=v)
         pts = sorted((r["num_samples"], r["median_us"]) for r in results
-                     if r["variant"] == v and r["batch"] == sweep_batch and r["num_samples"])
+                     if r["variant"] == v and r["batch"] == smallest_batch and r["num_samples"])
         if len(pts) > 1:
             ax_m.plot(*zip(*pts), **style)
         pts = sorted((r["batch"], r["median_us"]) for r in results
@@ -121,7 +121,7 @@ def update_step_section(data: dict) -> list[str]:
         if len(pts) > 1:
             ax_b.plot(*zip(*pts), **style)
     ax_m.set(xscale="log", yscale="log", xlabel="M (candidates per state)", ylabel="us per update",
-             title=f"cost against M, batch {sweep_batch}")
+             title=f"cost against M, batch {smallest_batch}")
     ax_b.set(xscale="log", yscale="log", xlabel="batch", ylabel="us per update", title="cost against batch, M = 8")
     for ax in (ax_m, ax_b):
         ax.grid(True, which="both", alpha=0.3)

@@ -155,14 +155,15 @@ def flops_per_update(variant: str, num_samples: int, batch: int) -> float | None
     return float(cost["flops"]) if cost and "flops" in cost else None
 
 
-# HLO instructions that launch no kernel of their own (views, tuples, loop plumbing).
+# HLO instructions that launch no kernel of their own (views, tuples, plumbing); while, conditional and call
+# are counted through the computations they run.
 _NO_KERNEL = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "after-all", "partition-id",
-              "replica-id", "opt-barrier", "add-dependency", "domain", "while", "conditional", "call"}
+              "replica-id", "opt-barrier", "add-dependency", "domain"}
 _INSTRUCTION = re.compile(r"^\s+(?:ROOT\s+)?%?[\w.\-]+\s*=\s*.*?\s([a-z][\w\-]*)\(")
 _HEADER = re.compile(r"^(?:ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
 
 
-def kernels_per_update(hlo_text: str, updates_per_call: int) -> dict | None:
+def kernels_per_update(hlo_text: str, updates_per_call: int) -> tuple[int | None, int | None]:
     """Kernels one update launches, counted in the compiled (optimised, fused) HLO of a call.
 
     Every instruction of a non-fused computation that is not plumbing (``_NO_KERNEL``) is one kernel: a
@@ -171,16 +172,21 @@ def kernels_per_update(hlo_text: str, updates_per_call: int) -> dict | None:
     actor step as taken). ``predicates`` counts the loop trips and conditionals: in XLA's GPU runtime each
     one copies its predicate to the host before the next kernel can be chosen (unless the loop is put in a
     CUDA graph). On a CPU, threefry's rounds are while loops too (a GPU build fuses them). The update is the
-    body of the call's scan of ``updates_per_call`` steps; None if that scan is not found.
+    body of the call's scan of ``updates_per_call`` steps. Returns (kernels, predicates), (None, None) if that
+    scan is not found.
     """
     computations: dict[str, list[str]] = {}
-    current = None
+    current, scan = None, None
     for line in hlo_text.splitlines():
         header = _HEADER.match(line)
         if header and not line.startswith((" ", "HloModule")):
             current = computations.setdefault(header.group(1), [])
         elif current is not None and line.startswith(" "):
             current.append(line)
+            # The scan of build()'s step: a while of updates_per_call trips at the top level of jit(step).
+            if (" while(" in line and 'op_name="jit(step)/while"' in line
+                    and f'"known_trip_count":{{"n":"{updates_per_call}"}}' in line):
+                scan = line
 
     def attr(line: str, name: str) -> list[str]:
         m = re.search(name + r"=\{([^}]*)\}", line) or re.search(name + r"=(%?[\w.\-]+)", line)
@@ -209,14 +215,11 @@ def kernels_per_update(hlo_text: str, updates_per_call: int) -> dict | None:
                 kernels += 1
         return kernels, trips
 
-    for line in hlo_text.splitlines():
-        # The scan of build()'s step: a while of updates_per_call trips at the top level of jit(step).
-        if (" while(" in line and 'op_name="jit(step)/while"' in line
-                and f'"known_trip_count":{{"n":"{updates_per_call}"}}' in line):
-            kernels, trips = count(attr(line, "body")[0])
-            cond_kernels, _ = count(attr(line, "condition")[0])
-            return dict(kernels=kernels + cond_kernels, predicates=trips)
-    return None
+    if scan is None:
+        return None, None
+    kernels, trips = count(attr(scan, "body")[0])
+    cond_kernels, _ = count(attr(scan, "condition")[0])
+    return kernels + cond_kernels, trips
 
 
 class Setting:
@@ -232,7 +235,7 @@ class Setting:
         self.compiled = step.lower(self.carry, self.keys[0]).compile()
         self.compile_s = time.perf_counter() - t0
         self.flops = flops_per_update(variant, max(num_samples, 1), batch)
-        self.kernels = kernels_per_update(self.compiled.as_text(), updates_per_call)
+        self.kernels, self.predicates = kernels_per_update(self.compiled.as_text(), updates_per_call)
         self.carry = self.compiled(self.carry, self.keys[0])  # first run: allocation and autotuning, untimed
         jax.block_until_ready(self.carry)
         self.times: list[float] = []
@@ -253,8 +256,7 @@ class Setting:
                     search=config.search, unrolled=config.search_unroll, median_us=per * times[len(times) // 2],
                     p10_us=per * times[len(times) // 10], p90_us=per * times[(9 * len(times)) // 10],
                     compile_s=self.compile_s, flops_per_update=self.flops,
-                    kernels_per_update=None if self.kernels is None else self.kernels["kernels"],
-                    predicates_per_update=None if self.kernels is None else self.kernels["predicates"])
+                    kernels_per_update=self.kernels, predicates_per_update=self.predicates)
 
 
 def measure(variant: str, num_samples: int, batch: int, updates_per_call: int, repeats: int) -> dict:
@@ -282,8 +284,9 @@ def measure_interleaved(settings: list[tuple[str, int, int]], updates_per_call: 
 def grid(quick: bool, variants: list[str], samples: list[int], batches: list[int]) -> list[tuple[str, int, int]]:
     """(variant, M, batch) settings. M is 0 for DDPG and TD3 (no search).
 
-    The full grid is every SPG variant at every M and batch. ``--quick`` (CPU): every variant at M = 8 over the
-    batches, and the M sweep at batch 64 for spg-sequential, spg-parallel and the searches.
+    The full grid is every SPG variant at every M and batch. ``--quick``: every variant at M = 8 over the
+    batches, and the M sweep at the first batch for spg-sequential (rolled and unrolled), spg-parallel and the
+    searches.
     """
     settings = []
     for variant in variants:
@@ -309,7 +312,7 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--samples", nargs="+", type=int, default=list(SAMPLES), help="values of M")
     parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
-    parser.add_argument("--quick", action="store_true", help="CPU mode: M = 8 everywhere, the M sweep at one batch")
+    parser.add_argument("--quick", action="store_true", help="M = 8 everywhere, the M sweep at the first batch only (the CPU mode, and the GPU's shorter grid)")
     parser.add_argument("--updates-per-call", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--interleave", action="store_true",
