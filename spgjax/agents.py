@@ -113,13 +113,14 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
                    regularised: bool = False, normalizer: str = "q_astar", unroll: bool = False) -> ActorLoss:
     """SPG's actor objective: regress mu(s) onto the searched a* (eq. 4.3), or SPGR's (eq. 7.1 and 7.2).
 
-        SPG:   min_theta  mean_i ||mu(s_i) - a*_i||^2
-        SPGR:  min_theta  -lambda mean_i Q_1(s_i, mu(s_i)) + mean_i ||mu(s_i) - a*_i||^2,
+        SPG:   min_theta  1/(B A) sum_ij (mu(s_i)_j - a*_ij)^2                       (ops.spg_regression_loss)
+        SPGR:  min_theta  -lambda 1/B sum_i Q_1(s_i, mu(s_i)) + the same regression  (ops.spgr_actor_loss)
                lambda = alpha / mean_i |Q_1(s_i, a*_i)|   (eq. 7.2; ``normalizer="q_mu"``: |Q_1(s_i, mu(s_i))|)
 
-    a* and lambda carry no gradient. lambda is computed afresh from each batch: the reference code
-    overwrote alpha with alpha / mean|Q| at every update, so it compounded (SPEC section 6). Rows where the
-    search found nothing better have a* = mu(s) and contribute no regression gradient.
+    The regression is a mean over batch x action elements (the thesis' code and TD3+BC; ops.spg_regression_loss
+    says why). a* and lambda carry no gradient. lambda is computed afresh from each batch: the reference code
+    overwrote alpha with alpha / mean|Q| at every update, so it compounded, collapsing or exploding. Rows where
+    the search found nothing better have a* = mu(s) and contribute no regression gradient.
     """
 
     def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key):
@@ -130,38 +131,34 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
         found = batched_search(networks, search_critic_params, batch.obs, policy, batch.action, noise, sigma2, rounds,
                                unroll, search_critic)
         target = jax.lax.stop_gradient(found.action)
-        regression = jnp.mean(jnp.sum(jnp.square(policy - target), axis=-1))
         improved = jnp.mean(found.improved.astype(jnp.float32))
         if not regularised:
-            return regression, improved
+            return ops.spg_regression_loss(policy, target), improved
         q1_policy = networks.q1_apply(critic_params, batch.obs, policy)
-        if normalizer == "q_astar":
-            scale = jnp.mean(jnp.abs(networks.q1_apply(critic_params, batch.obs, target)))
-        else:
-            scale = jnp.mean(jnp.abs(q1_policy))
-        lam = jax.lax.stop_gradient(hparams.spgr_alpha / jnp.maximum(scale, 1e-6))
-        return -lam * jnp.mean(q1_policy) + regression, improved
+        q_normaliser = networks.q1_apply(critic_params, batch.obs, target) if normalizer == "q_astar" else q1_policy
+        return ops.spgr_actor_loss(q1_policy, q_normaliser, policy, target, hparams.spgr_alpha), improved
 
     return loss
 
 
 def make_spec(config: TrainConfig, networks: Networks) -> AlgoSpec:
-    """The AlgoSpec of ``config.algo``."""
-    algo, delay = config.algo, config.policy_delay
+    """The AlgoSpec of ``config.algo``. TD3's target smoothing is ``config.target_smoothing`` for every algorithm
+    (on by default for td3 only: SPG+TD3's exploration replaces it, thesis 7.3.2)."""
+    algo, delay, smoothing = config.algo, config.policy_delay, config.target_smoothing
     if algo in ("ddpg", "td3"):
-        return AlgoSpec(algo, dpg_actor_loss(networks), target_smoothing=algo == "td3", policy_delay=delay)
+        return AlgoSpec(algo, dpg_actor_loss(networks), target_smoothing=smoothing, policy_delay=delay)
     rounds = search_rounds(config.search, config.spg_samples, config.search_rounds)
     if algo == "spg":
         # SPG-OffGE: DDPG's critic target with mu'(s') (eq. 4.2). The reference code used the action searched
-        # for s at s' (Q'(s', a*(s))) and left the actor target unused (SPEC section 6).
+        # for s at s' (Q'(s', a*(s))) and left the actor target unused.
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
                               unroll=config.search_unroll)
-        return AlgoSpec(algo, loss, target_smoothing=False, policy_delay=delay)
+        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay)
     if algo in ("spg-td3", "spgr-td3"):
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
                               regularised=algo == "spgr-td3", normalizer=config.spgr_normalizer,
                               unroll=config.search_unroll)
-        return AlgoSpec(algo, loss, target_smoothing=True, policy_delay=delay)
+        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay)
     raise ValueError(f"unknown algo {algo!r}")
 
 
@@ -224,7 +221,13 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
             # a GPU a conditional reads its predicate back to the host before it can pick a branch.
             agent, (a_loss, improved) = actor_step(agent)
         else:
-            agent, (a_loss, improved) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
+            stepped, (a_loss, improved) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
+            if seed_axis is not None:
+                # The branch ran if any seed was due. Seeds of one sweep share their update count, so this is
+                # normally all of them; a seed that was not due (its own count) keeps its actor and targets.
+                stepped = ops.select_tree(do_actor, stepped, agent)
+                a_loss, improved = jnp.where(do_actor, a_loss, 0.0), jnp.where(do_actor, improved, 0.0)
+            agent = stepped
         metrics = UpdateMetrics(critic_loss=c_loss, actor_loss=a_loss, q_mean=jnp.mean(qs[0]),
                                 actor_updated=do_actor.astype(jnp.float32), improved=improved)
         # Priorities for a prioritised buffer: the first critic's absolute TD error.

@@ -11,6 +11,7 @@ import dataclasses
 import inspect
 import sys
 import textwrap
+import types
 import typing
 from typing import Any
 
@@ -43,6 +44,8 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, title: str) 
     hints = typing.get_type_hints(cls)
     for field in dataclasses.fields(cls):
         hint = hints[field.name]
+        if typing.get_origin(hint) in (typing.Union, types.UnionType):  # `float | None`: None means "not set"
+            hint = next(arg for arg in typing.get_args(hint) if arg is not type(None))
         origin = typing.get_origin(hint)
         kwargs: dict[str, Any] = {}
         if hint is bool:  # --flag / --no-flag: a field whose default is True can still be turned off

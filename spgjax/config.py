@@ -64,19 +64,23 @@ class HParams:
     gamma: float = 0.99
     """Discount factor of the TD target."""
     tau: float = 0.005
-    """Polyak rate: target <- (1 - tau) target + tau online."""
+    """Polyak rate: target <- (1 - tau) target + tau online. The thesis gives no value; 0.005 is TD3's (Fujimoto et al. 2018)."""
     expl_noise: float = 0.1
-    """Standard deviation of the Gaussian exploration noise added to mu(s) when collecting."""
+    """Standard deviation of the Gaussian exploration noise added to mu(s) when collecting (SPG: the lambda of Alg. 5, for which the thesis gives no value; 0.1 is TD3's). At the start of the schedule when --expl-noise-end is set."""
+    expl_noise_end: float | None = None
+    """Standard deviation the exploration noise falls to, linearly over --expl-decay-steps (default: none, constant --expl-noise). The thesis' DDPG (3.1.4) decays the variance 1 -> 0.01: --expl-noise 1 --expl-noise-end 0.1, or --preset alg3-ddpg."""
+    expl_decay_steps: float = 0.0
+    """Environment steps after the warm-up over which the exploration noise falls to --expl-noise-end (0: the rest of the run)."""
     target_noise: float = 0.2
-    """TD3 target policy smoothing: standard deviation of the noise on mu'(s') (ignored by DDPG)."""
+    """TD3 target policy smoothing: standard deviation of the noise on mu'(s') (used with --target-smoothing)."""
     target_noise_clip: float = 0.5
-    """TD3 target policy smoothing: the noise is clipped to [-clip, clip] (ignored by DDPG)."""
+    """TD3 target policy smoothing: the noise is clipped to [-clip, clip] (used with --target-smoothing)."""
     sigma2_start: float = 1.0
     """SPG search: initial variance sigma^2 of the Gaussian perturbations (Table 7.2: 1.0; Tables 7.5, 7.6: 0.7)."""
     sigma2_end: float = 0.01
     """SPG search: final variance sigma^2 (thesis chapter 4: 1 -> 0.01)."""
-    sigma2_decay_steps: float = 6_000_000
-    """SPG search: gradient updates over which sigma^2 decays linearly (Tables 7.3, 7.5: 6,000,000)."""
+    sigma2_decay_steps: float = 0.0
+    """SPG search: gradient updates over which sigma^2 decays linearly to --sigma2-end (0: the run's number of gradient updates, so it anneals "over the course of training", chapter 4; a preset's table value, 6,000,000 in Tables 7.3, 7.5, 7.6, applies where the run has that many updates)."""
     spgr_alpha: float = 2.5
     """SPGR+TD3: alpha of eq. 7.2, lambda = alpha / mean |Q| (Table 7.6: 2.5)."""
 
@@ -106,7 +110,7 @@ class TrainConfig:
     buffer_size: int = 1_000_000
     """Replay capacity per seed, in transitions (capped to --steps)."""
     warmup_steps: int = 10_000
-    """Environment steps with uniform random actions and no updates at the start."""
+    """Environment steps with uniform random actions and no updates at the start (Table 7.2: 10,000; Table 7.6: 50,000 for spg-td3 and spgr-td3)."""
     actor_hidden: tuple[int, ...] = (256, 256)
     """Hidden layer sizes of the actor."""
     critic_hidden: tuple[int, ...] = (256, 256)
@@ -117,6 +121,8 @@ class TrainConfig:
     """Actor and target updates happen every policy_delay-th critic update (TD3: 2)."""
     num_critics: int = 1
     """Number of critics; 2 gives TD3's clipped double Q."""
+    target_smoothing: bool = False
+    """TD3's target policy smoothing, clip(mu'(s') + clip(noise, -c, c)) (td3: on; spg-td3 and spgr-td3: off, since SPG's exploration "replaces the clipped noise addition of TD3", thesis 7.3.2)."""
     spg_samples: int = 8
     """SPG search: number M of Gaussian candidates per state (Table 7.2: 8, 12, 16)."""
     search: Literal["sequential", "parallel", "chunked"] = "sequential"
@@ -135,8 +141,8 @@ class TrainConfig:
     """Prioritised replay: priority exponent alpha (Table 7.3: 0.6)."""
     per_beta_start: float = 0.4
     """Prioritised replay: importance-weight exponent beta at the start, rising linearly to 1 (Table 7.3: 0.4)."""
-    per_beta_steps: int = 2_000_000
-    """Prioritised replay: gradient updates over which beta reaches 1 ("prioritized decay steps", Table 7.3: 2,000,000)."""
+    per_beta_steps: int = 0
+    """Prioritised replay: gradient updates over which beta reaches 1 (0: the run's number of gradient updates, so beta is 1 at the end of training as in Schaul et al. 2015; a preset's "prioritized decay steps", 2,000,000 in Tables 7.3 and 7.5, applies where the run has that many updates)."""
     episode_length: int = 1000
     """Time limit of an episode; reaching it truncates (the critic bootstraps through it)."""
     eval_every: int = 5_000
@@ -163,6 +169,14 @@ class TrainConfig:
     @property
     def num_chunks(self) -> int:
         return self.steps // self.eval_every
+
+    @property
+    def total_updates(self) -> int:
+        """Gradient (critic) updates in the whole run: updates_per_iter in every iteration that ends at or past
+        the warm-up (iteration i, 1-based, ends at i * num_envs environment steps)."""
+        iterations = self.steps // self.num_envs
+        first_trained = max(1, -(-self.warmup_steps // self.num_envs))
+        return max(0, iterations - first_trained + 1) * self.updates_per_iter
 
     def validate(self) -> "TrainConfig":
         """Raise ConfigError (one line) for a setting that cannot be run; return self otherwise."""
@@ -193,9 +207,9 @@ class TrainConfig:
         if self.critic_action_layer > len(self.critic_hidden):
             raise ConfigError(f"--critic-action-layer {self.critic_action_layer} is past the critic's "
                               f"{len(self.critic_hidden)} hidden layers; valid: 0..{len(self.critic_hidden)}")
-        if self.per and not (0 <= self.per_alpha <= 1 and 0 <= self.per_beta_start <= 1 and self.per_beta_steps > 0):
-            raise ConfigError(f"prioritised replay needs --per-alpha and --per-beta-start in [0, 1] and positive "
-                              f"--per-beta-steps, got {self.per_alpha}, {self.per_beta_start}, {self.per_beta_steps}")
+        if self.per and not (0 <= self.per_alpha <= 1 and 0 <= self.per_beta_start <= 1 and self.per_beta_steps >= 0):
+            raise ConfigError(f"prioritised replay needs --per-alpha and --per-beta-start in [0, 1] and --per-beta-steps "
+                              f">= 0, got {self.per_alpha}, {self.per_beta_start}, {self.per_beta_steps}")
         if self.search == "chunked" and self.spg_samples % self.search_rounds:
             raise ConfigError(f"--spg-samples {self.spg_samples} must be a multiple of --search-rounds "
                               f"{self.search_rounds} for the chunked search")
@@ -232,11 +246,13 @@ def validate_hparams(hp: HParams) -> HParams:
         raise ConfigError(f"--tau must be in (0, 1], got {hp.tau}")
     if not 0 < hp.sigma2_end <= hp.sigma2_start:
         raise ConfigError(f"--sigma2-end must be in (0, --sigma2-start], got {hp.sigma2_end} and {hp.sigma2_start}")
-    for name in ("sigma2_decay_steps", "spgr_alpha"):
-        if not getattr(hp, name) > 0:
-            raise ConfigError(f"--{_flag(name)} must be positive, got {getattr(hp, name)}")
-    for name in ("expl_noise", "target_noise", "target_noise_clip"):
-        if getattr(hp, name) < 0:
+    if not hp.spgr_alpha > 0:
+        raise ConfigError(f"--spgr-alpha must be positive, got {hp.spgr_alpha}")
+    for name in ("sigma2_decay_steps", "expl_decay_steps"):
+        if not getattr(hp, name) >= 0:
+            raise ConfigError(f"--{_flag(name)} must be >= 0 (0: the length of the run), got {getattr(hp, name)}")
+    for name in ("expl_noise", "expl_noise_end", "target_noise", "target_noise_clip"):
+        if getattr(hp, name) is not None and getattr(hp, name) < 0:
             raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(hp, name)}")
     return hp
 
@@ -248,42 +264,83 @@ def _flag(name: str) -> str:
 # Per-algorithm defaults, applied under anything the user sets explicitly. Sources: thesis Table 7.2 and
 # Alg. 3 for DDPG (400-300 networks, action joining the critic after its first layer, Adam 1e-4, batch 64);
 # thesis 3.1.5 / Fujimoto et al. 2018 for TD3 (256-256, twin critics, delay 2, smoothing 0.2 / 0.5, 3e-4).
+# The warm-up is Table 7.2's 10,000 (the TrainConfig default) unless a table says otherwise.
 ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
     "ddpg": dict(actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1,
-                 policy_delay=1, batch_size=64, actor_lr=1e-4, critic_lr=1e-4),
+                 policy_delay=1, target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4),
     "td3": dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2,
-                policy_delay=2, batch_size=256, actor_lr=3e-4, critic_lr=3e-4),
-    # SPG-OffGE: DDPG's networks and critic (Table 7.2: Adam 1e-4, batch 64, M = 8, sigma^2 from 1.0);
-    # expl_noise is the lambda of Alg. 5 line 4 (a = clip(mu(s) + lambda eps)).
+                policy_delay=2, target_smoothing=True, batch_size=256, actor_lr=3e-4, critic_lr=3e-4),
+    # SPG-OffGE: DDPG's networks and critic (Table 7.2: Adam 1e-4, batch 64, M = 8, sigma^2 from 1.0, gamma
+    # 0.99, 10,000 warm-up steps); expl_noise is the lambda of Alg. 5 line 4 (a = clip(mu(s) + lambda eps)).
     "spg": dict(actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1,
-                policy_delay=1, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8, sigma2_start=1.0),
-    # SPG+TD3 and SPGR+TD3: TD3's critic machinery, Table 7.6 (256-256, Adam 1e-4, batch 64, M = 8, sigma^2 0.7).
+                policy_delay=1, target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8,
+                sigma2_start=1.0),
+    # SPG+TD3 and SPGR+TD3: TD3's critic machinery with Table 7.6 (256-256, Adam 1e-4, batch 64, M = 8, sigma^2
+    # 0.7, 50,000 warm-up steps). Target smoothing off: SPG's exploration "replaces the clipped noise addition
+    # of TD3" (7.3.2). Table 7.6 lists gamma in {0.95, 0.99}: SPGR+TD3 takes 0.95, the variant Table 7.7
+    # reports; the thesis does not say which gamma its one SPG+TD3 run used, so it keeps Table 7.2's 0.99.
     "spg-td3": dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2,
-                    policy_delay=2, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8, sigma2_start=0.7),
+                    policy_delay=2, target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4,
+                    spg_samples=8, sigma2_start=0.7, warmup_steps=50_000, gamma=0.99),
     "spgr-td3": dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2,
-                     policy_delay=2, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8, sigma2_start=0.7),
+                     policy_delay=2, target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4,
+                     spg_samples=8, sigma2_start=0.7, warmup_steps=50_000, gamma=0.95),
 }
 
 TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig))
 HPARAM_FIELDS = tuple(f.name for f in dataclasses.fields(HParams))
+# Schedule lengths whose default (0) is the length of the run; a preset's fixed value is capped to it.
+RUN_LENGTH_FIELDS = ("sigma2_decay_steps", "per_beta_steps", "expl_decay_steps")
+
+
+def run_lengths(train: TrainConfig) -> dict[str, float]:
+    """The length of the run in the unit of each schedule of RUN_LENGTH_FIELDS (at least 1)."""
+    updates = max(1, train.total_updates)
+    return {"sigma2_decay_steps": float(updates), "per_beta_steps": updates,
+            "expl_decay_steps": float(max(1, train.steps - train.warmup_steps))}
+
+
+def with_run_defaults(train: TrainConfig, hparams: HParams) -> tuple[TrainConfig, HParams]:
+    """The configs with each "follows the run" default filled in: a schedule length of 0 becomes the length of
+    the run (``run_lengths``) and an unset --expl-noise-end becomes --expl-noise (constant noise)."""
+    lengths = run_lengths(train)
+    train_changes = {k: lengths[k] for k in RUN_LENGTH_FIELDS if k in TRAIN_FIELDS and not getattr(train, k)}
+    hp_changes = {k: lengths[k] for k in RUN_LENGTH_FIELDS if k in HPARAM_FIELDS and not getattr(hparams, k)}
+    if hparams.expl_noise_end is None:
+        hp_changes["expl_noise_end"] = hparams.expl_noise
+    return dataclasses.replace(train, **train_changes), dataclasses.replace(hparams, **hp_changes)
 
 
 def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None) -> tuple[TrainConfig, HParams]:
-    """Build the configs: dataclass defaults < the algorithm's defaults < ``preset`` < ``overrides``."""
+    """Build the configs: dataclass defaults < the algorithm's defaults < ``preset`` < ``overrides``.
+
+    Schedule lengths (RUN_LENGTH_FIELDS) follow the run unless set: a value given in ``overrides`` is used as
+    it is, a preset's (a thesis table's, written for runs of millions of steps) only up to the length of this
+    run, so a shortened run still anneals; the default (0) is the length of the run. The result has every
+    such default filled in, so config.json says what ran.
+    """
     preset = preset or {}
     algo = overrides.get("algo") or preset.get("algo") or TrainConfig.algo
     if algo not in ALGOS:
         raise ConfigError(f"unknown --algo {algo!r}; valid: {', '.join(ALGOS)}")
-    merged = {**ALGO_DEFAULTS[algo], **preset, **{k: v for k, v in overrides.items() if v is not None}}
+    given = {k: v for k, v in overrides.items() if v is not None}
+    merged = {**ALGO_DEFAULTS[algo], **preset, **given}
     unknown = set(merged) - set(TRAIN_FIELDS) - set(HPARAM_FIELDS)
     if unknown:
         raise ConfigError(f"unknown settings {sorted(unknown)}")
     for key in ("actor_hidden", "critic_hidden"):
         if key in merged:
             merged[key] = tuple(int(h) for h in merged[key])
+    train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS}).validate()
+    lengths = run_lengths(train)
+    for key in RUN_LENGTH_FIELDS:
+        if key not in given and preset.get(key):
+            merged[key] = type(lengths[key])(min(preset[key], lengths[key]))
     train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS})
-    hparams = HParams(**{k: float(v) for k, v in merged.items() if k in HPARAM_FIELDS})
-    return train.validate(), validate_hparams(hparams)
+    hparams = HParams(**{k: (None if v is None else float(v)) for k, v in merged.items() if k in HPARAM_FIELDS})
+    hparams = validate_hparams(hparams)
+    train, hparams = with_run_defaults(train.validate(), hparams)
+    return train, hparams
 
 
 def to_dict(train: TrainConfig, hparams: HParams) -> dict[str, Any]:

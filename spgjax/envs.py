@@ -1,6 +1,6 @@
 """Brax environments, vectorised over ``num_envs``, with an auto-reset that keeps what training needs.
 
-Brax's training wrappers lose two things an off-policy learner needs (SPEC section 4): the
+Brax's training wrappers lose two things an off-policy learner needs (seen in brax 0.14.2): the
 ``AutoResetWrapper`` overwrites the final observation of an episode with the first observation of the next
 one, and it resets to one cached initial state. Here the step returns the true next observation, keeps
 termination (the task ended: bootstrap with 0) apart from truncation (the time limit: bootstrap through
@@ -58,7 +58,7 @@ class _ClipCompat:
     """``jax.numpy`` with the ``a_min`` / ``a_max`` keywords of ``clip`` that current JAX removed.
 
     brax 0.14.2 ``brax/fluid.py`` calls ``jp.clip(x, a_min=1e-12)``, which makes swimmer (the only env
-    with fluid drag) fail on current JAX (SPEC section 4). Only that module's ``jp`` is replaced.
+    with fluid drag) fail on current JAX (``TypeError: clip() got an unexpected keyword argument 'a_min'``). Only that module's ``jp`` is replaced.
     """
 
     def __getattr__(self, name: str) -> Any:

@@ -57,3 +57,56 @@ def any_across(predicate: jax.Array, axis_name: str | None) -> jax.Array:
     if axis_name is None:
         return predicate
     return jax.lax.pmax(predicate, axis_name)
+
+
+def select_tree(predicate: jax.Array, on_true, on_false):
+    """``on_true`` where the scalar ``predicate`` holds, else ``on_false``, leaf by leaf (a per-seed select).
+
+    Used after a ``lax.cond`` whose predicate was made common to all seeds by ``any_across``: the seeds whose
+    own predicate was false keep their state, so each seed's result is exact whatever the others do.
+    """
+    chex.assert_rank(predicate, 0)
+    return jax.tree.map(lambda t, f: jnp.where(predicate, t, f), on_true, on_false)
+
+
+def spg_regression_loss(policy_actions: jax.Array, target_actions: jax.Array) -> jax.Array:
+    """SPG's actor regression onto the searched actions (thesis eq. 4.3), over a batch [B, A]:
+
+        L = 1 / (B A) sum_i sum_j (mu(s_i)_j - a*_ij)^2
+
+    A mean over the B x A elements, as the thesis' code computes it (an element-wise MSE) and as TD3+BC, where
+    SPGR's alpha = 2.5 comes from, defines its behaviour-cloning term. Eq. 4.3 leaves open whether the square
+    is summed over action dimensions; a per-row sum would be A times this. For SPG alone the two give the same
+    Adam updates (Adam divides out a constant scale of the gradient, up to its epsilon), so the choice only
+    fixes the logged actor loss, which then compares with the thesis' plotted one. In SPGR the factor would
+    weigh the regression A times more against lambda Q (6x on halfcheetah, 17x on humanoid), so there it
+    matters. ``target_actions`` carry no gradient.
+    """
+    chex.assert_rank([policy_actions, target_actions], 2)
+    chex.assert_equal_shape([policy_actions, target_actions])
+    return jnp.mean(jnp.square(policy_actions - jax.lax.stop_gradient(target_actions)))
+
+
+def spgr_lambda(alpha: jax.Array, q_normaliser: jax.Array) -> jax.Array:
+    """SPGR's weight of the Q term (thesis eq. 7.2), from one batch [B] of Q values, with no gradient:
+
+        lambda = alpha / (1/N sum_i |Q(s_i, a*_i)|)
+
+    (``q_normaliser`` = Q(s, a*) as eq. 7.2 prints it, or Q(s, mu(s)) as TD3+BC and the thesis' code do.)
+    """
+    chex.assert_rank(alpha, 0)
+    chex.assert_rank(q_normaliser, 1)
+    return jax.lax.stop_gradient(alpha / jnp.maximum(jnp.mean(jnp.abs(q_normaliser)), 1e-6))
+
+
+def spgr_actor_loss(q_policy: jax.Array, q_normaliser: jax.Array, policy_actions: jax.Array,
+                    target_actions: jax.Array, alpha: jax.Array) -> jax.Array:
+    """SPGR's actor loss (thesis eq. 7.1 as a minimisation, lambda from eq. 7.2), over a batch:
+
+        L = -lambda 1/B sum_i Q(s_i, mu(s_i)) + 1 / (B A) sum_ij (mu(s_i)_j - a*_ij)^2
+
+    q_policy = Q_1(s, mu(s)) [B] (differentiated), q_normaliser [B] (see ``spgr_lambda``), actions [B, A].
+    """
+    chex.assert_rank([q_policy, q_normaliser], 1)
+    lam = spgr_lambda(alpha, q_normaliser)
+    return -lam * jnp.mean(q_policy) + spg_regression_loss(policy_actions, target_actions)

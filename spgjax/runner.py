@@ -163,6 +163,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     from spgjax.checkpoint import Checkpointer
     from spgjax.sharding import gather, put_seeds, seed_device_count, seed_mesh, sweep_functions
     from spgjax.train import make_train
+    from spgjax.versions import drift_message
 
     num_devices = seed_device_count(config.seeds, devices, len(jax.devices()))
     mesh = seed_mesh(num_devices) if num_devices > 1 else None
@@ -171,6 +172,9 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         if not quiet and _is_writer():
             print(msg, file=sys.stderr, flush=True)
 
+    drifted = drift_message()
+    if drifted:  # before building the env: an untested mujoco fails inside brax's loader with a traceback
+        log(f"spgjax: warning: {drifted}")
     trainer = make_train(config, seed_axis=SEED_AXIS)
     log(f"spgjax: {config.algo} on {config.env} ({trainer.env.obs_size} obs, {trainer.env.action_size} actions), "
         f"{config.seeds} seed(s) x {config.num_envs} env(s), {config.steps} steps, jax {jax.__version__} on "

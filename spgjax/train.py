@@ -1,8 +1,9 @@
 """The training loop of the off-policy family, as a factory of pure functions (PureJaxRL's shape).
 
-``make_train(config, hparams)`` returns a ``Trainer`` whose functions are pure and un-jitted, so callers
-choose how to transform them: ``jax.jit(jax.vmap(trainer.chunk))`` runs seeds (and traced hyperparameters)
-as one program. One chunk is ``config.eval_every`` environment steps of
+``make_train(config, env=None, seed_axis=None)`` returns a ``Trainer`` whose functions are pure and
+un-jitted, so callers choose how to transform them: ``trainer.init(key, hparams)`` builds one seed's state
+(the traced ``HParams`` go inside it), and ``jax.jit(jax.vmap(trainer.chunk))`` runs seeds (and traced
+hyperparameters) as one program. One chunk is ``config.eval_every`` environment steps of
 
     [collect num_envs steps -> add to replay -> updates_per_iter gradient updates]   (lax.scan)
 
@@ -19,12 +20,13 @@ import jax.numpy as jnp
 from flax import struct
 
 from spgjax.agents import AgentState, UpdateMetrics, init_agent, make_spec, make_update
-from spgjax.config import HParams, TrainConfig
+from spgjax.config import HPARAM_FIELDS, RUN_LENGTH_FIELDS, HParams, TrainConfig, run_lengths, with_run_defaults
 from spgjax.envs import VecEnv, VecEnvState, make_env
 from spgjax.ops import any_across
 from spgjax.networks import Networks, make_networks
 from spgjax.per import prioritised_replay
 from spgjax.replay import ReplayBuffer, ReplayState, Transition, uniform_replay
+from spgjax.search import linear_schedule
 
 
 @struct.dataclass
@@ -81,6 +83,17 @@ def hparams_to_arrays(hparams: HParams) -> HParams:
     return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), hparams)
 
 
+def traced_run_defaults(config: TrainConfig, hp: HParams) -> HParams:
+    """``config.with_run_defaults`` for HParams whose leaves may be traced (an init jitted or vmapped over
+    hyperparameters): a schedule length of 0 becomes the length of the run, an unset expl_noise_end the start."""
+    lengths = run_lengths(config)
+    changes = {name: jnp.where(getattr(hp, name) > 0, getattr(hp, name), jnp.float32(lengths[name]))
+               for name in RUN_LENGTH_FIELDS if name in HPARAM_FIELDS}
+    if hp.expl_noise_end is None:
+        changes["expl_noise_end"] = hp.expl_noise
+    return dataclasses.replace(hp, **changes)
+
+
 def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | None = None) -> Trainer:
     """Pure functions for one seed's run of ``config`` (any env with brax's interface can be passed).
 
@@ -102,7 +115,7 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
 
     def init(key: jax.Array, hparams: HParams) -> TrainState:
         agent_key, env_key, run_key = jax.random.split(key, 3)
-        hp = hparams_to_arrays(hparams)
+        hp = traced_run_defaults(config, hparams_to_arrays(hparams))
         agent = init_agent(agent_key, networks, hp.actor_lr, hp.critic_lr)
         example = Transition(obs=jnp.zeros(env.obs_size), action=jnp.zeros(action_size), reward=jnp.float32(0),
                              next_obs=jnp.zeros(env.obs_size), terminated=jnp.float32(0))
@@ -114,7 +127,11 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         obs = state.env.core.obs
         uniform = jax.random.uniform(random_key, (n_envs, action_size), minval=-1.0, maxval=1.0)
         policy = networks.actor_apply(state.agent.actor_params, obs)
-        noisy = jnp.clip(policy + state.hparams.expl_noise * jax.random.normal(noise_key, policy.shape), -1, 1)
+        hp = state.hparams
+        # Constant unless --expl-noise-end is set (the thesis' DDPG decays its noise over training, 3.1.4).
+        after_warmup = jnp.maximum(state.env_steps - config.warmup_steps, 0).astype(jnp.float32)
+        noise_std = linear_schedule(hp.expl_noise, hp.expl_noise_end, hp.expl_decay_steps, after_warmup)
+        noisy = jnp.clip(policy + noise_std * jax.random.normal(noise_key, policy.shape), -1, 1)
         # Warm-up: uniform random actions for the first warmup_steps environment steps.
         return jnp.where(state.env_steps < config.warmup_steps, uniform, noisy)
 
@@ -152,6 +169,8 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         trained = env_steps >= config.warmup_steps
         agent, replay_state, metrics = jax.lax.cond(any_across(trained, seed_axis), train, no_train,
                                                     (state.agent, replay_state))
+        # Exact under any_across: env_steps starts at 0 and grows by num_envs in every seed, so all seeds leave
+        # their warm-up at the same iteration. (A per-seed select here would copy the whole replay buffer.)
         ended = step.ended
         out = dict(trained=trained.astype(jnp.float32), metrics=metrics, ended=jnp.sum(ended),
                    ended_return=jnp.sum(ended * step.episode_return), ended_cost=jnp.sum(ended * step.episode_cost))
@@ -166,8 +185,9 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
             env_state, alive, total, total_cost = carry
             action = networks.actor_apply(actor_params, env_state.core.obs)
             core = jax.vmap(env.env.step)(env_state.core, action)
-            total = total + alive * core.reward
-            total_cost = total_cost + alive * env.step_cost(core)
+            # where, not alive * reward: an env stepped past its end may give nan or inf, and 0 * nan is nan.
+            total = total + jnp.where(alive > 0, core.reward, 0.0)
+            total_cost = total_cost + jnp.where(alive > 0, env.step_cost(core), 0.0)
             alive = alive * (1.0 - core.done)
             return (env_state.replace(core=core), alive, total, total_cost), None
 

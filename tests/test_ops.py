@@ -52,3 +52,36 @@ def test_smoothed_target_action_clips_noise_and_action():
 def test_clipped_double_q():
     assert float(ops.clipped_double_q(jnp.array([3.0, -1.0]))) == -1.0
     chex.assert_rank(jax.vmap(ops.clipped_double_q, in_axes=1)(jnp.ones((2, 5))), 1)
+
+
+def test_spg_regression_is_the_element_mean():
+    policy = jnp.array([[0.5, -0.5], [0.0, 1.0]])
+    target = jnp.array([[0.0, 0.0], [0.0, 0.0]])
+    # (0.25 + 0.25 + 0 + 1) / 4 elements; a per-row sum over actions would give 0.75 (A = 2 times more).
+    np.testing.assert_allclose(ops.spg_regression_loss(policy, target), 0.375, rtol=1e-6)
+    grad = jax.grad(lambda t: ops.spg_regression_loss(policy, t))(target)
+    np.testing.assert_array_equal(grad, np.zeros((2, 2)))  # a* is a target, not a parameter
+
+
+def test_spgr_actor_loss_known_values():
+    policy = jnp.array([[0.5, -0.5], [0.0, 1.0]])
+    target = jnp.zeros((2, 2))
+    q_policy = jnp.array([1.0, 3.0])
+    q_astar = jnp.array([2.0, -4.0])
+    # eq. 7.2: lambda = 2.5 / mean(|2|, |-4|) = 2.5 / 3; eq. 7.1: -lambda mean(1, 3) + 0.375.
+    np.testing.assert_allclose(ops.spgr_lambda(jnp.float32(2.5), q_astar), 2.5 / 3, rtol=1e-6)
+    np.testing.assert_allclose(ops.spgr_actor_loss(q_policy, q_astar, policy, target, jnp.float32(2.5)),
+                               -2.5 / 3 * 2.0 + 0.375, rtol=1e-6)
+    # lambda carries no gradient: d/dq_astar is zero, d/dq_policy is -lambda / B.
+    g_astar = jax.grad(lambda q: ops.spgr_actor_loss(q_policy, q, policy, target, jnp.float32(2.5)))(q_astar)
+    g_policy = jax.grad(lambda q: ops.spgr_actor_loss(q, q_astar, policy, target, jnp.float32(2.5)))(q_policy)
+    np.testing.assert_array_equal(g_astar, np.zeros(2))
+    np.testing.assert_allclose(g_policy, [-2.5 / 3 / 2] * 2, rtol=1e-6)
+
+
+def test_select_tree_per_seed():
+    new, old = {"a": jnp.ones(3), "b": jnp.float32(2.0)}, {"a": jnp.zeros(3), "b": jnp.float32(5.0)}
+    picked = jax.vmap(ops.select_tree)(jnp.array([True, False]), jax.tree.map(lambda x: jnp.stack([x, x]), new),
+                                       jax.tree.map(lambda x: jnp.stack([x, x]), old))
+    np.testing.assert_array_equal(picked["a"], [[1, 1, 1], [0, 0, 0]])
+    np.testing.assert_array_equal(picked["b"], [2.0, 5.0])

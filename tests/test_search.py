@@ -137,6 +137,10 @@ def _spgr_setup(normalizer="q_astar"):
     return networks, actor, critic, batch, hp
 
 
+def _q1_score(networks, critic, obs):
+    return lambda actions: networks.q1_apply(critic, jnp.broadcast_to(obs, actions.shape[:-1] + obs.shape), actions)
+
+
 def test_spgr_lambda_is_fresh_and_has_no_gradient():
     networks, actor, critic, batch, hp = _spgr_setup()
     loss_fn = spg_actor_loss(networks, 8, 8, regularised=True)
@@ -162,8 +166,14 @@ def test_spgr_lambda_is_fresh_and_has_no_gradient():
     g_reg = jax.grad(lambda a: q_astar_net(a, critic, critic, batch, hp, jnp.int32(0), key)[0])(actor)
     g_frozen = jax.grad(frozen)(actor)
     jax.tree.map(lambda f, r, z: np.testing.assert_allclose(f, r + z, rtol=1e-3, atol=1e-6), g_full, g_reg, g_frozen)
-    # lambda follows eq. 7.2: alpha / mean |Q1(s, a*)|, here alpha = 2.5.
-    assert lam > 0 and np.isfinite(lam)
+    # lambda follows eq. 7.2: alpha / mean |Q1(s, a*)|, here alpha = 2.5, with a* the search's result (the
+    # same noise as the loss draws, scored by Q1).
+    noise = jax.random.normal(key, policy.shape[:1] + (8,) + policy.shape[1:])
+    found = jax.vmap(lambda o, m, s, n: spg_search(_q1_score(networks, critic, o), m, s, n,
+                                                   jnp.float32(hp.sigma2_start), 8))(batch.obs, policy, batch.action,
+                                                                                     noise)
+    q_astar = networks.q1_apply(critic, batch.obs, found.action)
+    np.testing.assert_allclose(lam, 2.5 / float(jnp.mean(jnp.abs(q_astar))), rtol=1e-3)
 
 
 @pytest.mark.parametrize("search_critic", ["q1", "min"])
@@ -187,7 +197,7 @@ def test_search_critic_of_twin_critics(search_critic):
 
     found = jax.vmap(lambda o, m, s, n: spg_search(score(o), m, s, n, sigma2, 8))(batch.obs, policy, batch.action,
                                                                                  noise)
-    expected = jnp.mean(jnp.sum(jnp.square(policy - found.action), axis=-1))
+    expected = jnp.mean(jnp.square(policy - found.action))  # the element mean (ops.spg_regression_loss)
     np.testing.assert_allclose(float(regression), float(expected), rtol=1e-5)
     assert float(regression) > 0  # the search moved a* away from mu(s) on some rows
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from spgjax import make_train, resolve
+from spgjax.replay import Transition
 
 SMALL = dict(env="inverted_pendulum", steps=600, eval_every=200, warmup_steps=200, batch_size=32,
              actor_hidden=(32, 32), critic_hidden=(32, 32), episode_length=100, final_eval_episodes=2)
@@ -94,10 +95,90 @@ def test_warmup_then_updates_and_delay():
     state = jax.jit(trainer.init)(jax.random.key(0), hparams)
     chunk = jax.jit(trainer.chunk)
     state, m = chunk(state)
-    # The first chunk is all warm-up: no update. (Updates start when env_steps reaches warmup_steps.)
+    # The first chunk is warm-up but for its last iteration: updates start in the iteration whose env_steps
+    # reaches warmup_steps (200), so the chunk ends with exactly one update.
     assert int(state.agent.num_updates) == 1 and float(m.critic_loss) > 0
+    assert config.total_updates == 201
     state, m = chunk(state)
     assert int(state.agent.num_updates) == 201
     # TD3: the actor's optimiser took one step per two critic updates.
     assert int(state.agent.actor_opt_state.inner_state[0].count) == 100
     assert int(state.agent.critic_opt_state.inner_state[0].count) == 201
+
+
+class _NanAfterEnd:
+    """Reward 1 for three steps, then done; any step after that gives a nan reward (a broken env past its end)."""
+
+    observation_size = 1
+    action_size = 1
+
+    def _state(self, t, reward, done):
+        from brax.envs.base import State
+
+        return State(pipeline_state=None, obs=jnp.zeros((1,)), reward=jnp.float32(reward), done=jnp.float32(done),
+                     metrics={}, info={"t": jnp.int32(t)})
+
+    def reset(self, key):
+        return self._state(0, 0.0, 0.0)
+
+    def step(self, state, action):
+        t = state.info["t"] + 1
+        return self._state(t, jnp.where(t <= 3, 1.0, jnp.nan), t >= 3)
+
+
+def test_evaluation_ignores_steps_after_the_episode_ended():
+    from spgjax.envs import VecEnv
+
+    config, hparams = resolve({**SMALL, "algo": "ddpg", "episode_length": 10})
+    trainer = make_train(config, env=VecEnv(_NanAfterEnd(), config.episode_length))
+    state = jax.jit(trainer.init)(jax.random.key(0), hparams)
+    result = jax.jit(trainer.evaluate, static_argnums=2)(state.agent.actor_params, jax.random.key(1), 2)
+    np.testing.assert_array_equal(result.returns, [3.0, 3.0])
+
+
+def test_delayed_actor_update_is_exact_per_seed():
+    """Under vmap over named seeds, the delayed actor branch runs when any seed is due; a seed that is not due
+    keeps its actor, optimiser and targets, so each seed matches its own unbatched update."""
+    from spgjax.agents import init_agent, make_spec, make_update
+
+    trainer, config, hparams = _setup("td3")
+    networks = trainer.networks
+    spec = make_spec(config, networks)
+    batched, alone = make_update(spec, networks, seed_axis="seed"), make_update(spec, networks)
+    hp = jax.tree.map(jnp.float32, hparams)
+    agents = [init_agent(jax.random.key(i), networks, hp.actor_lr, hp.critic_lr) for i in range(2)]
+    agents[1] = agents[1].replace(num_updates=jnp.int32(1))  # after this update: 1 (not due) and 2 (due)
+    obs = jax.random.normal(jax.random.key(9), (32, trainer.env.obs_size))
+    batch = Transition(obs=obs, action=jnp.zeros((32, trainer.env.action_size)), reward=jnp.ones(32),
+                       next_obs=obs, terminated=jnp.zeros(32))
+    stack = lambda *xs: jax.tree.map(lambda *x: jnp.stack(x), *xs)  # noqa: E731
+    keys = jax.random.split(jax.random.key(3), 2)
+    out, metrics, _ = jax.vmap(batched, in_axes=(0, None, None, None, 0), axis_name="seed")(
+        stack(*agents), batch, jnp.ones(32), hp, keys)
+    for i in range(2):
+        expected, m, _ = alone(agents[i], batch, jnp.ones(32), hp, keys[i])
+        jax.tree.map(lambda b, a: np.testing.assert_allclose(b[i], a, rtol=1e-5, atol=1e-6), out, expected)
+        np.testing.assert_allclose(metrics.actor_loss[i], m.actor_loss, rtol=1e-5)
+    # Seed 0 was not due: its actor is untouched; seed 1 was: its actor moved.
+    jax.tree.map(np.testing.assert_array_equal, jax.tree.map(lambda x: x[0], out.actor_params), agents[0].actor_params)
+    assert not np.allclose(out.actor_params["params"]["Dense_0"]["kernel"][1],
+                           agents[1].actor_params["params"]["Dense_0"]["kernel"])
+
+
+def test_exploration_noise_follows_its_schedule():
+    """--expl-noise-end: the collection noise falls linearly after the warm-up; at 0 the stored actions are
+    mu(s) itself (the actor barely moves at a learning rate of 1e-12)."""
+    trainer, config, hparams = _setup("ddpg", steps=600, eval_every=600, warmup_steps=200, expl_noise=0.5,
+                                      expl_noise_end=0.0, expl_decay_steps=200.0, actor_lr=1e-12)
+    state = jax.jit(trainer.init)(jax.random.key(0), hparams)
+    state, _ = jax.jit(trainer.chunk)(state)
+    data = state.replay.data
+    gap = np.abs(np.asarray(data.action) - np.asarray(trainer.networks.actor_apply(state.agent.actor_params,
+                                                                                    data.obs)))
+    gap = gap.max(axis=-1)
+    # Slot t holds the action of env step t + 1: t + 1 - 200 steps after the warm-up, noise 0.5 (1 - (t - 199) / 200).
+    # Mean |noise| is 0.8 std (less where clipped): about 0.35 at std 0.44 (slots 210-250), about 0.05 at std
+    # 0.06 (slots 350-400, falling to 0); a constant noise would give the same in both.
+    assert gap[210:250].mean() > 0.2
+    assert gap[350:400].mean() < 0.3 * gap[210:250].mean()
+    np.testing.assert_allclose(gap[400:], 0.0, atol=1e-5)  # after it: mu(s) exactly
