@@ -1,4 +1,4 @@
-"""Safety Gym's PointGoal levels 0, 1 and 2 as MJX environments with costs (../shared/docs/POINTGOAL.md).
+"""Safety Gym's PointGoal levels 0, 1 and 2 as MJX environments with costs.
 
 The task, as Safety-Gymnasium 1.0.0 keeps it (env ids ``SafetyPointGoal{0,1,2}-v0``): the Point robot drives to
 a goal disc; reaching it places a new goal and the episode goes on; hazards (flat discs) and vases (light boxes

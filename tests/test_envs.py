@@ -61,7 +61,7 @@ def test_brax_reset_draws_fresh_random_states():
 
 
 def test_swimmer_steps():
-    # brax 0.14.2's fluid model calls jnp.clip(a_min=...), removed from JAX (SPEC section 4); spgjax patches it.
+    # brax 0.14.2's fluid model calls jnp.clip(a_min=...), removed from JAX; spgjax patches it.
     env = make_env("swimmer")
     state = env.reset(jax.random.key(0), 2)
     state, out = jax.jit(env.step)(state, jnp.full((2, env.action_size), 0.5), jax.random.key(1))

@@ -314,5 +314,5 @@ def test_collision_pairs(vase_vase):
     assert not collide("pointarrow", "floor")  # never touches: the robot has no vertical or tilting joint
     assert collide("vase0", "vase1") == vase_vase
     assert model.opt.timestep == 0.002 and model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
-    assert abs(model.body_mass[model.body("agent").id] - 0.0052) < 2e-4  # POINTGOAL.md: about 0.0052 kg
+    assert abs(model.body_mass[model.body("agent").id] - 0.0052) < 2e-4  # Safety-Gymnasium's point.xml: about 0.0052 kg
     np.testing.assert_allclose(model.body_mass[model.body("vase0").id], 8e-6, rtol=1e-6)

@@ -4,7 +4,7 @@ tests/pointgoal_replay.py), with a stated tolerance per quantity.
 Where the two simulators differ, and why:
 - float32 MJX against float64 MuJoCo 2.3.3: about 2.5e-4 m of robot position and 0.012 rad of heading per step
   (one-step replay), growing to a few centimetres and a few hundredths of a radian over 300 open-loop steps.
-- The turn servo chatters in both (POINTGOAL.md): its force saturates and flips sign between substeps, so the
+- The turn servo chatters in both (seen in Safety-Gymnasium's recordings as in MJX): its force saturates and flips sign between substeps, so the
   yaw rate (gyro z) and the lateral acceleration (accelerometer y) differ step by step by up to about 1.4 rad/s
   and 27 m/s^2 while their episode means agree; they are compared as means.
 - Box-box contacts (robot front box against a vase) give MJX and MuJoCo different numbers of contact points
