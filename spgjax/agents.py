@@ -165,7 +165,9 @@ def make_spec(config: TrainConfig, networks: Networks) -> AlgoSpec:
 def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None):
     """One gradient update: critic regression every call, actor and targets every ``policy_delay``-th.
 
-    ``seed_axis``: the name of an enclosing vmap over seeds, so that the delay stays a real branch.
+    ``seed_axis``: the name of an enclosing vmap over seeds, so that the delay stays a real branch. The seeds
+    must then be at the same update count (``train.check_seeds_in_step``): the branch is taken or skipped for
+    all of them together.
     """
     optimizer = make_optimizer()
 
@@ -221,13 +223,12 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
             # a GPU a conditional reads its predicate back to the host before it can pick a branch.
             agent, (a_loss, improved) = actor_step(agent)
         else:
-            stepped, (a_loss, improved) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
-            if seed_axis is not None:
-                # The branch ran if any seed was due. Seeds of one sweep share their update count, so this is
-                # normally all of them; a seed that was not due (its own count) keeps its actor and targets.
-                stepped = ops.select_tree(do_actor, stepped, agent)
-                a_loss, improved = jnp.where(do_actor, a_loss, 0.0), jnp.where(do_actor, improved, 0.0)
-            agent = stepped
+            # Under a named seed axis the branch runs for every seed when any is due. That is exact because all
+            # seeds of a sweep share num_updates (it starts at 0 and grows with env_steps, the same in every
+            # seed); train.check_seeds_in_step asserts it wherever a state enters a sweep. A per-seed select
+            # instead would add a kernel per parameter leaf to every update (30 more of 441 for 8 vmapped TD3
+            # seeds in the CPU build's HLO), a real cost where the update is launch-bound (a GPU at batch 64).
+            agent, (a_loss, improved) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
         metrics = UpdateMetrics(critic_loss=c_loss, actor_loss=a_loss, q_mean=jnp.mean(qs[0]),
                                 actor_updated=do_actor.astype(jnp.float32), improved=improved)
         # Priorities for a prioritised buffer: the first critic's absolute TD error.

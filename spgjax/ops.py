@@ -59,16 +59,6 @@ def any_across(predicate: jax.Array, axis_name: str | None) -> jax.Array:
     return jax.lax.pmax(predicate, axis_name)
 
 
-def select_tree(predicate: jax.Array, on_true, on_false):
-    """``on_true`` where the scalar ``predicate`` holds, else ``on_false``, leaf by leaf (a per-seed select).
-
-    Used after a ``lax.cond`` whose predicate was made common to all seeds by ``any_across``: the seeds whose
-    own predicate was false keep their state, so each seed's result is exact whatever the others do.
-    """
-    chex.assert_rank(predicate, 0)
-    return jax.tree.map(lambda t, f: jnp.where(predicate, t, f), on_true, on_false)
-
-
 def spg_regression_loss(policy_actions: jax.Array, target_actions: jax.Array) -> jax.Array:
     """SPG's actor regression onto the searched actions (thesis eq. 4.3), over a batch [B, A]:
 

@@ -162,7 +162,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
 
     from spgjax.checkpoint import Checkpointer
     from spgjax.sharding import gather, put_seeds, seed_device_count, seed_mesh, sweep_functions
-    from spgjax.train import make_train
+    from spgjax.train import check_seeds_in_step, make_train
     from spgjax.versions import drift_message
 
     num_devices = seed_device_count(config.seeds, devices, len(jax.devices()))
@@ -198,6 +198,10 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         # Restored onto the same sharding as a fresh state (the checkpoint holds whole arrays, so any device
         # count that divides the seeds can resume it).
         state = put_seeds(checkpointer.restore(state, step), mesh)
+        try:
+            check_seeds_in_step(gather(state.env_steps), gather(state.agent.num_updates))
+        except ValueError as err:
+            _fail(f"--resume {out!r}: {err}")
         # Rows logged after the checkpoint came from chunks the restored state has not run: drop them, the
         # resumed run writes them again (identically).
         if os.path.exists(metrics_path):

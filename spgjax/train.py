@@ -83,6 +83,23 @@ def hparams_to_arrays(hparams: HParams) -> HParams:
     return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), hparams)
 
 
+def check_seeds_in_step(env_steps, num_updates) -> None:
+    """Raise ValueError unless every seed of a sweep (host arrays [seeds]) is at the same step.
+
+    Under a named seed axis the loop's branches (warm-up, TD3's delayed actor) are taken or skipped for all
+    seeds together (``ops.any_across``), which is exact because seeds initialised together advance in step:
+    env_steps grows by num_envs per iteration in each, and num_updates follows from it. This checks it where a
+    state enters a sweep from outside (a checkpoint, or states stacked by hand).
+    """
+    import numpy as np
+
+    for name, values in (("env_steps", env_steps), ("num_updates", num_updates)):
+        values = np.asarray(values).reshape(-1)
+        if values.size and np.any(values != values[0]):
+            raise ValueError(f"the seeds of one sweep must be at the same step, but their {name} are "
+                             f"{', '.join(str(v) for v in sorted(set(values.tolist())))}; run such states apart")
+
+
 def traced_run_defaults(config: TrainConfig, hp: HParams) -> HParams:
     """``config.with_run_defaults`` for HParams whose leaves may be traced (an init jitted or vmapped over
     hyperparameters): a schedule length of 0 becomes the length of the run, an unset expl_noise_end the start."""

@@ -78,10 +78,3 @@ def test_spgr_actor_loss_known_values():
     np.testing.assert_array_equal(g_astar, np.zeros(2))
     np.testing.assert_allclose(g_policy, [-2.5 / 3 / 2] * 2, rtol=1e-6)
 
-
-def test_select_tree_per_seed():
-    new, old = {"a": jnp.ones(3), "b": jnp.float32(2.0)}, {"a": jnp.zeros(3), "b": jnp.float32(5.0)}
-    picked = jax.vmap(ops.select_tree)(jnp.array([True, False]), jax.tree.map(lambda x: jnp.stack([x, x]), new),
-                                       jax.tree.map(lambda x: jnp.stack([x, x]), old))
-    np.testing.assert_array_equal(picked["a"], [[1, 1, 1], [0, 0, 0]])
-    np.testing.assert_array_equal(picked["b"], [2.0, 5.0])

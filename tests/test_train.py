@@ -136,33 +136,15 @@ def test_evaluation_ignores_steps_after_the_episode_ended():
     np.testing.assert_array_equal(result.returns, [3.0, 3.0])
 
 
-def test_delayed_actor_update_is_exact_per_seed():
-    """Under vmap over named seeds, the delayed actor branch runs when any seed is due; a seed that is not due
-    keeps its actor, optimiser and targets, so each seed matches its own unbatched update."""
-    from spgjax.agents import init_agent, make_spec, make_update
+def test_seeds_of_a_sweep_must_share_their_step():
+    """The named-axis branches (warm-up, TD3's delay) are exact only while every seed is at the same step."""
+    from spgjax.train import check_seeds_in_step
 
-    trainer, config, hparams = _setup("td3")
-    networks = trainer.networks
-    spec = make_spec(config, networks)
-    batched, alone = make_update(spec, networks, seed_axis="seed"), make_update(spec, networks)
-    hp = jax.tree.map(jnp.float32, hparams)
-    agents = [init_agent(jax.random.key(i), networks, hp.actor_lr, hp.critic_lr) for i in range(2)]
-    agents[1] = agents[1].replace(num_updates=jnp.int32(1))  # after this update: 1 (not due) and 2 (due)
-    obs = jax.random.normal(jax.random.key(9), (32, trainer.env.obs_size))
-    batch = Transition(obs=obs, action=jnp.zeros((32, trainer.env.action_size)), reward=jnp.ones(32),
-                       next_obs=obs, terminated=jnp.zeros(32))
-    stack = lambda *xs: jax.tree.map(lambda *x: jnp.stack(x), *xs)  # noqa: E731
-    keys = jax.random.split(jax.random.key(3), 2)
-    out, metrics, _ = jax.vmap(batched, in_axes=(0, None, None, None, 0), axis_name="seed")(
-        stack(*agents), batch, jnp.ones(32), hp, keys)
-    for i in range(2):
-        expected, m, _ = alone(agents[i], batch, jnp.ones(32), hp, keys[i])
-        jax.tree.map(lambda b, a: np.testing.assert_allclose(b[i], a, rtol=1e-5, atol=1e-6), out, expected)
-        np.testing.assert_allclose(metrics.actor_loss[i], m.actor_loss, rtol=1e-5)
-    # Seed 0 was not due: its actor is untouched; seed 1 was: its actor moved.
-    jax.tree.map(np.testing.assert_array_equal, jax.tree.map(lambda x: x[0], out.actor_params), agents[0].actor_params)
-    assert not np.allclose(out.actor_params["params"]["Dense_0"]["kernel"][1],
-                           agents[1].actor_params["params"]["Dense_0"]["kernel"])
+    check_seeds_in_step(np.array([400, 400]), np.array([201, 201]))
+    with pytest.raises(ValueError, match="num_updates.*201, 202"):
+        check_seeds_in_step(np.array([400, 400]), np.array([201, 202]))
+    with pytest.raises(ValueError, match="env_steps"):
+        check_seeds_in_step(np.array([400, 600]), np.array([201, 201]))
 
 
 def test_exploration_noise_follows_its_schedule():
