@@ -72,9 +72,9 @@ class HParams:
     expl_decay_steps: float = 0.0
     """Environment steps after the warm-up over which the exploration noise falls to --expl-noise-end (0: the rest of the run)."""
     target_noise: float = 0.2
-    """TD3 target policy smoothing: standard deviation of the noise on mu'(s') (used with --target-smoothing)."""
+    """TD3 target policy smoothing: standard deviation of the noise on mu'(s') (used with --target-smoothing; the thesis gives no value, 0.2 is TD3's)."""
     target_noise_clip: float = 0.5
-    """TD3 target policy smoothing: the noise is clipped to [-clip, clip] (used with --target-smoothing)."""
+    """TD3 target policy smoothing: the noise is clipped to [-clip, clip] (used with --target-smoothing; the thesis gives no value, 0.5 is TD3's)."""
     sigma2_start: float = 1.0
     """SPG search: initial variance sigma^2 of the Gaussian perturbations (Table 7.2: 1.0; Tables 7.5, 7.6: 0.7)."""
     sigma2_end: float = 0.01

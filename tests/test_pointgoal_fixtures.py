@@ -27,8 +27,15 @@ ONE_STEP = dict(  # maximum errors (or minimum agreement rates) over every step 
     accelerometer_y_mean=3.0, cost_rate=0.99, cost_hazards=1e-3, vase_xy=5e-3)
 ONE_STEP_VASES = dict(contact_rate=0.95, velocity_rate=0.99, velocity_cost=0.3)
 OPEN_LOOP = dict(xy=0.05, yaw=0.05, dense_return=0.05, goal_met_rate=0.99, magnetometer=0.03, velocimeter=0.05)
-OPEN_LOOP_COST_RATE = dict(goal=0.98, random=0.98, vase=0.7)  # vase: chaotic, 0.80-0.87 seen
-RATES = ("goal_met_rate", "cost_rate", "contact_rate", "velocity_rate")
+# Open loop, a vase touched makes the cost indicator chaotic: the vase's path (and whether it moves faster than
+# the velocity threshold) diverges by up to 0.17-0.27 m. The vase episodes agree on 0.80-0.96 of their steps, and
+# level 2's goal episode, which brushes a vase, on 0.967 on one 2-core Xeon (AVX-512) and at least 0.98 on the
+# machine that set these limits: last-bit differences of the CPU's float code decide the contact's outcome.
+# Its hazard costs (not chaotic) agree on every step. So the cost-rate limit of an episode with recorded vase
+# contacts is the vase limit, and hazard costs are held to 0.98 in every episode.
+OPEN_LOOP_COST_RATE = dict(goal=0.98, random=0.98, vase=0.7)
+OPEN_LOOP_HAZARD_RATE = 0.98
+RATES = ("goal_met_rate", "cost_rate", "hazard_rate", "contact_rate", "velocity_rate")
 
 
 @pytest.fixture(scope="module", params=[0, 1, 2], ids=lambda level: f"level{level}")
@@ -72,7 +79,10 @@ def test_one_step_agreement(figures):
 
 def test_open_loop_agreement(figures):
     level, episodes = figures
+    raw = load(level)
     for i, (policy, f) in enumerate(episodes):
         label = f"level {level} ep {i} ({policy})"
         _check(f, OPEN_LOOP, "open_loop", label)
-        _check(f, {"cost_rate": OPEN_LOOP_COST_RATE[policy]}, "open_loop", label)
+        touched = level == 2 and bool(raw[i]["cost_vases_contact"].astype(bool).any())
+        cost_limit = OPEN_LOOP_COST_RATE["vase" if touched else policy]
+        _check(f, {"cost_rate": cost_limit, "hazard_rate": OPEN_LOOP_HAZARD_RATE}, "open_loop", label)

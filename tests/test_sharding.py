@@ -18,10 +18,19 @@ FOUR_DEVICES = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_coun
 ARGS = TINY + ["--algo", "td3", "--steps", "600"]
 
 
+# Rounding differences grow as training goes on. Measured between --devices 1 and 2 (TD3, 4 seeds, ARGS with
+# --steps 3000, 2-core CPU, jax 0.10.2, 2026-12-16), the largest relative difference of any logged float was
+# 3e-7 up to step 1200, 5e-6 at 1600-2000, 3.6e-5 at 2400 and 1.5e-4 at 3000 (the critic loss; the test
+# returns stayed equal): about tenfold every 600 steps. A wrong restore or a seed mixed up shows at once and far
+# above rounding, so rows up to step 1200 are held to 1e-5 and later ones to the growth measured.
+TIGHT_UNTIL, TIGHT_RTOL, LATE_RTOL = 1200, 1e-5, 1e-3
+
+
 def assert_same_results(a, b):
     """Two run folders hold the same results: equal steps, seeds and episode counts, and floats equal up to
     float32 rounding. Sharding changes how many seeds each device's vmap batches together, so XLA may pick other
-    matrix kernels (last-bit differences in losses); nothing else may differ."""
+    matrix kernels (last-bit differences in losses), which training then amplifies (TIGHT_UNTIL's comment);
+    nothing else may differ."""
     rows_a, rows_b = _table(a / "metrics.csv"), _table(b / "metrics.csv")
     assert len(rows_a) == len(rows_b) > 0
     for ra, rb in zip(rows_a, rows_b):
@@ -30,7 +39,8 @@ def assert_same_results(a, b):
             if k in ("step", "seed", "episodes"):
                 assert ra[k] == rb[k], (k, ra, rb)
             elif not (math.isnan(float(ra[k])) and math.isnan(float(rb[k]))):
-                np.testing.assert_allclose(float(ra[k]), float(rb[k]), rtol=1e-4, atol=1e-5, err_msg=k)
+                rtol = TIGHT_RTOL if int(ra["step"]) <= TIGHT_UNTIL else LATE_RTOL
+                np.testing.assert_allclose(float(ra[k]), float(rb[k]), rtol=rtol, atol=1e-5, err_msg=f"{k} {ra['step']}")
     sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
     for pa, pb in zip(sa["final_eval"]["per_seed"], sb["final_eval"]["per_seed"], strict=True):
         assert pa["seed"] == pb["seed"]
