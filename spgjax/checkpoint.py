@@ -49,6 +49,7 @@ class Checkpointer:
     def __init__(self, directory: str, max_to_keep: int = 2):
         ocp = _orbax()
         self._ocp = ocp
+        self._directory = os.path.abspath(directory)
         self._manager = ocp.CheckpointManager(
             os.path.abspath(directory), options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True))
 
@@ -73,6 +74,22 @@ class Checkpointer:
         data = self._manager.restore(step, args=self._ocp.args.StandardRestore(abstract))
         data = jax.tree.map(lambda d, x: jnp.zeros(x.shape, x.dtype) if _is_empty(x) else d, data, like_data)
         return _data_to_keys(data, like)
+
+    def saved_shape(self, step: int, path: tuple[str, ...]) -> tuple[int, ...] | None:
+        """The shape an array was saved with, found by its path of field names in the saved tree (None if the
+        metadata does not say)."""
+        try:
+            # The manager knows an item's metadata only after it saved or restored one; the item's own folder
+            # ("default", the manager's single item) always has it.
+            item = os.path.join(self._directory, str(int(step)), "default")
+            node = self._ocp.StandardCheckpointer().metadata(item)
+            node = getattr(node, "item_metadata", node)
+            node = getattr(node, "tree", node)  # a dict of dicts by field name
+            for name in path:
+                node = node[name]
+            return tuple(node.shape)
+        except (KeyError, AttributeError, TypeError, ValueError, FileNotFoundError):
+            return None
 
     def close(self) -> None:
         self._manager.close()

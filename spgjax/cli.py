@@ -15,7 +15,10 @@ import types
 import typing
 from typing import Any
 
-from spgjax.config import ALGO_DEFAULTS, HParams, TrainConfig
+from spgjax.config import ALGO_DEFAULTS, BACKENDS, ENVS, HParams, TrainConfig
+
+# Fields whose valid values are listed in --help (the Literal fields list theirs in the metavar).
+CHOICES = {"env": ENVS, "backend": BACKENDS}
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -38,6 +41,24 @@ class OneLineParser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def whole_number(text: str) -> int:
+    """An int flag's value: ``100000``, or ``1e5`` / ``2.5e4`` when that is a whole number."""
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if not (value == value and abs(value) != float("inf") and value == int(value)):
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r} (not a whole number)")
+    return int(value)
+
+
+whole_number.__name__ = "int"  # argparse names the type in its error message
+
+
 def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, title: str) -> None:
     group = parser.add_argument_group(title)
     docs = field_docs(cls)
@@ -51,15 +72,21 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, title: str) 
         if hint is bool:  # --flag / --no-flag: a field whose default is True can still be turned off
             kwargs.update(action=argparse.BooleanOptionalAction)
         elif origin is tuple:
-            kwargs.update(nargs="+", type=int, metavar="N")
+            kwargs.update(nargs="+", type=whole_number, metavar="N")
         elif origin is typing.Literal:
             kwargs.update(type=str, metavar="{" + ",".join(typing.get_args(hint)) + "}")
+        elif hint is int:
+            kwargs.update(type=whole_number, metavar="INT")
         else:
             kwargs.update(type=hint, metavar=hint.__name__.upper())
         per_algo = [f"{a}: {d[field.name]}" for a, d in ALGO_DEFAULTS.items() if field.name in d]
+        choices = CHOICES.get(field.name)
+        if choices:
+            kwargs.update(metavar="NAME")
         default = f" (default: {field.default}" + (f"; per algorithm: {', '.join(per_algo)}" if per_algo else "") + ")"
+        valid = f" Valid: {', '.join(choices)}." if choices else ""
         group.add_argument("--" + field.name.replace("_", "-"), dest=field.name, default=None,
-                           help=docs.get(field.name, "") + default.replace("%", "%%"), **kwargs)
+                           help=(docs.get(field.name, "") + valid + default).replace("%", "%%"), **kwargs)
 
 
 def build_parser(presets: dict[str, dict[str, Any]] | None = None) -> OneLineParser:

@@ -146,13 +146,13 @@ class TrainConfig:
     episode_length: int = 1000
     """Time limit of an episode; reaching it truncates (the critic bootstraps through it)."""
     eval_every: int = 5_000
-    """Environment steps between evaluations (one chunk of compiled training)."""
+    """Environment steps between evaluations (one chunk of compiled training). When it does not divide --steps, the last chunk is shorter (one more compilation); both must be multiples of --num-envs."""
     eval_episodes: int = 1
     """Test episodes (deterministic policy, vectorised) at each evaluation."""
     final_eval_episodes: int = 10
     """Test episodes of the final evaluation (thesis Tables 7.4, 7.7: 10 x 1000 steps; mean, max, std)."""
-    checkpoint_every: int = 0
-    """Environment steps between checkpoints (0: only at the end); a multiple of --eval-every."""
+    checkpoint_every: int | None = None
+    """Environment steps between checkpoints, a multiple of --eval-every (default: every tenth of the run rounded to whole chunks, and after any chunk that ends 10 minutes or more after the last checkpoint; 0: only at the end). Ctrl-C or SIGTERM also saves one at the end of the current chunk."""
 
     @property
     def iters_per_chunk(self) -> int:
@@ -168,7 +168,19 @@ class TrainConfig:
 
     @property
     def num_chunks(self) -> int:
-        return self.steps // self.eval_every
+        """Chunks of the run: one per --eval-every steps, the last one shorter where it does not divide --steps."""
+        return -(-self.steps // self.eval_every)
+
+    def chunk_end(self, env_steps: int) -> int:
+        """Where the chunk that starts at ``env_steps`` ends: the next multiple of eval_every, or the run's end."""
+        return min((env_steps // self.eval_every + 1) * self.eval_every, self.steps)
+
+    @property
+    def checkpoint_chunks(self) -> int | None:
+        """Chunks between periodic checkpoints (None: only the final one)."""
+        if self.checkpoint_every is None:
+            return max(1, round(self.num_chunks / 10))
+        return self.checkpoint_every // self.eval_every if self.checkpoint_every else None
 
     @property
     def total_updates(self) -> int:
@@ -198,7 +210,7 @@ class TrainConfig:
             if value <= 0:
                 raise ConfigError(f"--{_flag(name)} must be a positive integer, got {value}")
         for name in ("warmup_steps", "checkpoint_every", "seed", "critic_action_layer"):
-            if getattr(self, name) < 0:
+            if getattr(self, name) is not None and getattr(self, name) < 0:
                 raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(self, name)}")
         for name in ("actor_hidden", "critic_hidden"):
             sizes = getattr(self, name)
@@ -219,12 +231,15 @@ class TrainConfig:
             raise ConfigError(f"--num-envs {self.num_envs} x --updates-per-step {self.updates_per_step} must be a "
                               "whole number of updates per iteration (>= 1)")
         if self.eval_every % self.num_envs:
-            raise ConfigError(f"--eval-every {self.eval_every} must be a multiple of --num-envs {self.num_envs}")
-        if self.steps % self.eval_every:
-            raise ConfigError(f"--steps {self.steps} must be a multiple of --eval-every {self.eval_every}")
-        if self.checkpoint_every % self.eval_every:
-            raise ConfigError(f"--checkpoint-every {self.checkpoint_every} must be a multiple of "
-                              f"--eval-every {self.eval_every} (checkpoints are taken between chunks)")
+            raise ConfigError(f"--eval-every {self.eval_every} must be a multiple of --num-envs {self.num_envs}; "
+                              f"valid: for example {_multiple(self.eval_every, self.num_envs)}")
+        if self.steps % self.num_envs:
+            raise ConfigError(f"--steps {self.steps} must be a multiple of --num-envs {self.num_envs} (each iteration "
+                              f"steps every env once); valid: for example {_multiple(self.steps, self.num_envs)}")
+        if self.checkpoint_every and self.checkpoint_every % self.eval_every:
+            raise ConfigError(f"--checkpoint-every {self.checkpoint_every} must be a multiple of --eval-every "
+                              f"{self.eval_every} (checkpoints are taken between chunks); valid: for example "
+                              f"{_multiple(self.checkpoint_every, self.eval_every)}, or 0 for none but the last")
         if self.batch_size > self.replay_capacity:
             raise ConfigError(f"--batch-size {self.batch_size} is larger than the replay buffer "
                               f"({self.replay_capacity} transitions); valid: at most {self.replay_capacity}")
@@ -233,6 +248,10 @@ class TrainConfig:
         if self.warmup_steps < self.batch_size:
             raise ConfigError(f"--warmup-steps {self.warmup_steps} must be at least --batch-size "
                               f"{self.batch_size}, so that no update samples a nearly empty buffer")
+        if self.total_updates < 1:
+            raise ConfigError(f"--warmup-steps {self.warmup_steps} leaves no gradient update in a run of "
+                              f"{self.steps} steps; valid: below {self.steps - self.num_envs + 1} (for example "
+                              f"--warmup-steps {short_warmup(self)}), or a longer --steps")
         return self
 
 
@@ -259,6 +278,17 @@ def validate_hparams(hp: HParams) -> HParams:
 
 def _flag(name: str) -> str:
     return name.replace("_", "-")
+
+
+def _multiple(value: int, of: int) -> int:
+    """The nearest positive multiple of ``of`` to ``value`` (the value an error message suggests)."""
+    return max(of, int(round(value / of)) * of)
+
+
+def short_warmup(train: TrainConfig) -> int:
+    """The warm-up a too-short run gets: a tenth of it, at least a batch, a whole number of iterations."""
+    n = train.num_envs
+    return max(-(-train.batch_size // n) * n, (train.steps // 10) // n * n)
 
 
 # Per-algorithm defaults, applied under anything the user sets explicitly. Sources: thesis Table 7.2 and
@@ -311,13 +341,15 @@ def with_run_defaults(train: TrainConfig, hparams: HParams) -> tuple[TrainConfig
     return dataclasses.replace(train, **train_changes), dataclasses.replace(hparams, **hp_changes)
 
 
-def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None) -> tuple[TrainConfig, HParams]:
+def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None,
+            notes: list[str] | None = None) -> tuple[TrainConfig, HParams]:
     """Build the configs: dataclass defaults < the algorithm's defaults < ``preset`` < ``overrides``.
 
     Schedule lengths (RUN_LENGTH_FIELDS) follow the run unless set: a value given in ``overrides`` is used as
     it is, a preset's (a thesis table's, written for runs of millions of steps) only up to the length of this
     run, so a shortened run still anneals; the default (0) is the length of the run. The result has every
-    such default filled in, so config.json says what ran.
+    such default filled in, so config.json says what ran. A warm-up not given in ``overrides`` that would
+    leave no update is shortened to a tenth of the run, with a line appended to ``notes``.
     """
     preset = preset or {}
     algo = overrides.get("algo") or preset.get("algo") or TrainConfig.algo
@@ -331,7 +363,18 @@ def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None) -> 
     for key in ("actor_hidden", "critic_hidden"):
         if key in merged:
             merged[key] = tuple(int(h) for h in merged[key])
-    train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS}).validate()
+    train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS})
+    if "warmup_steps" not in given and train.warmup_steps >= train.batch_size and train.total_updates < 1:
+        # The warm-up of a table or an algorithm's default (10,000-50,000 steps, set for runs of a million)
+        # would leave a short run without a single update: it is shortened, and the caller says so. One given
+        # on the command line is the user's choice and stays an error (TrainConfig.validate).
+        merged["warmup_steps"] = short_warmup(train)
+        if notes is not None:
+            notes.append(f"the warm-up of {train.warmup_steps} steps would leave no gradient update in a run of "
+                         f"{train.steps} steps; it is shortened to {merged['warmup_steps']} (a tenth of the run); "
+                         "set --warmup-steps to choose")
+        train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS})
+    train = train.validate()
     lengths = run_lengths(train)
     for key in RUN_LENGTH_FIELDS:
         if key not in given and preset.get(key):

@@ -9,43 +9,15 @@ it), and each reset draws a fresh random initial state.
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
-import warnings
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from spgjax._quiet import silenced as _silenced
 from spgjax.config import ENVS, POINTGOAL_ENVS, ConfigError, resolve_backend
 from spgjax.ops import any_across
-
-
-@contextlib.contextmanager
-def _silenced():
-    """Silence what brax and MuJoCo print while loading (not errors: those still raise).
-
-    mujoco.mjx prints "Failed to import warp" (an optional GPU backend) and MuJoCo's compiler prints a
-    deprecation notice for brax's models at the C level, so file descriptors 1 and 2 are redirected too.
-    """
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        os.dup2(devnull, 2)
-        with warnings.catch_warnings(), contextlib.redirect_stdout(open(os.devnull, "w")):
-            warnings.simplefilter("ignore")
-            yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in saved + [devnull]:
-            os.close(fd)
 
 
 def _quiet_import_brax():
@@ -185,3 +157,23 @@ def make_env(name: str, backend: str = "auto", episode_length: int = 1000, **kwa
     with _silenced():
         env = brax.envs.get_environment(name, backend=backend, **kwargs)
     return VecEnv(env, episode_length)
+
+
+def register_pointgoal() -> None:
+    """Register pointgoal0/1/2 with brax's registry as factories that build (and import) spgjax.pointgoal only
+    when an env is made, so importing this module adds no PointGoal code to brax's own imports."""
+    brax = _quiet_import_brax()
+
+    def factory(level: int):
+        def make(**kwargs):
+            from spgjax.pointgoal import PointGoal
+
+            return PointGoal(level, **kwargs)
+
+        return make
+
+    for name in POINTGOAL_ENVS:
+        brax.envs.register_environment(name, factory(int(name[-1])))
+
+
+register_pointgoal()

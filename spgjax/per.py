@@ -55,6 +55,22 @@ def _set_leaves(tree: tuple, slots: jax.Array, values: jax.Array) -> tuple:
     return tuple(levels)
 
 
+def pad_tree(tree: tuple, capacity: int, shrink: bool = False) -> tuple:
+    """The sum tree of a buffer grown to ``capacity`` (``replay.pad_capacity``): each old level padded with zero
+    nodes, under new top levels whose first node is the old root (plus zeros, so every sum is unchanged).
+    Levels may carry leading (seed) axes. ``shrink``: the tree of the smaller capacity, zeros (a shape only)."""
+    depth = _tree_size(capacity).bit_length() - 1
+    lead = tree[0].shape[:-1]
+    if shrink:
+        return tuple(jnp.zeros(lead + (1 << level,), jnp.float32) for level in range(depth + 1))
+    extra = depth - (len(tree) - 1)
+    top = tuple(jnp.zeros(lead + (1 << level,), jnp.float32).at[..., 0].set(tree[0][..., 0])
+                for level in range(extra))
+    grown = tuple(jnp.pad(level, [(0, 0)] * len(lead) + [(0, (1 << (extra + i)) - level.shape[-1])])
+                  for i, level in enumerate(tree))
+    return top + grown
+
+
 def prioritised_replay(capacity: int, batch_size: int, alpha: float = 0.6, beta_start: float = 0.4,
                        beta_steps: float = 2_000_000, eps: float = 1e-6) -> ReplayBuffer:
     """A prioritised ring buffer: same four functions as ``uniform_replay``, with priorities."""

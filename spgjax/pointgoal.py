@@ -3,7 +3,7 @@
 The task, as Safety-Gymnasium 1.0.0 keeps it (env ids ``SafetyPointGoal{0,1,2}-v0``): the Point robot drives to
 a goal disc; reaching it places a new goal and the episode goes on; hazards (flat discs) and vases (light boxes
 that slide when bumped) cost. ``PointGoal`` subclasses ``brax.envs.Env`` and is registered with brax as
-``pointgoal0``, ``pointgoal1`` and ``pointgoal2`` when spgjax is imported, so ``brax.envs.get_environment`` and
+``pointgoal0``, ``pointgoal1`` and ``pointgoal2`` when ``spgjax.envs`` (or this module) is imported, so ``brax.envs.get_environment`` and
 brax's wrappers work. Per step, ``state.info["cost"]`` is the cost indicator (1 if any costed component is
 positive) and the components sit beside it (``cost_hazards``, ``cost_vases_contact``, ``cost_vases_displace``,
 ``cost_vases_velocity``).
@@ -278,7 +278,7 @@ def _yaw_quat(yaw):
 
 
 def _import_brax_env():
-    from spgjax.envs import _silenced
+    from spgjax._quiet import silenced as _silenced
 
     with _silenced():
         from brax.envs.base import Env, State
@@ -308,7 +308,7 @@ class PointGoal(_BraxEnv):
             config = LEVELS[level]
         self.config = cfg = dataclasses.replace(config, **overrides) if overrides else config
         self.mj_model = mujoco.MjModel.from_xml_string(model_xml(cfg))
-        from spgjax.envs import _silenced
+        from spgjax._quiet import silenced as _silenced
 
         with _silenced():
             self.sys = _mjx.put_model(self.mj_model)
@@ -452,7 +452,7 @@ class PointGoal(_BraxEnv):
 
 
 def register() -> None:
-    """Register pointgoal0/1/2 in brax's environment registry (idempotent; spgjax's import calls it)."""
+    """Register pointgoal0/1/2 in brax's environment registry (idempotent; importing spgjax.envs calls it)."""
     from brax import envs
 
     for level in LEVELS:

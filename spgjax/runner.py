@@ -1,7 +1,19 @@
 """The thin host loop behind experiments/run.py: compile once, run chunks, log, evaluate, checkpoint.
 
 Everything between two evaluations is one compiled call; Python only writes metrics, prints progress and
-saves checkpoints between calls. Output folder:
+saves checkpoints between calls. What it guarantees:
+
+* Interruption: the first Ctrl-C or SIGTERM stops the run at the end of the current chunk, after a
+  checkpoint (exit 130 or 143); during compilation, before any training, it stops at once. A second one stops
+  at once. The blocking calls run in a worker thread so that the signal is handled when it arrives.
+* config.json is written before compiling, so a folder stopped at any point can be resumed (or the same
+  command run again on it when it holds no checkpoint yet).
+* Divergence: a chunk whose losses or parameters are not finite ends the run with one line naming the step,
+  the seed and the quantity (exit 3); its state is not checkpointed, so the last checkpoint is a good one,
+  and ``--resume DIR --actor-lr ...`` continues from it with other traced hyperparameters.
+* summary.json is strict JSON: a non-finite number is written as null and named under "non_finite".
+
+Output folder:
 
     config.json    the resolved configuration (what --resume reads back)
     metrics.csv    one row per evaluation per seed
@@ -16,15 +28,23 @@ import csv
 import json
 import math
 import os
+import signal
 import sys
+import threading
 import time
-from typing import Any, NoReturn, Sequence
+import dataclasses
+from typing import Any, NamedTuple, NoReturn, Sequence
 
 from spgjax.cli import build_parser, config_overrides
-from spgjax.config import ConfigError, HParams, TrainConfig, from_dict, resolve, to_dict
+from spgjax.config import (HPARAM_FIELDS, TRAIN_FIELDS, ConfigError, HParams, TrainConfig, _flag, from_dict, resolve,
+                           to_dict)
 
 METRIC_COLUMNS = ("step", "seed", "test_return", "train_return", "episodes", "critic_loss", "actor_loss", "q_mean",
                   "improved", "fps")
+EXIT_DIVERGED = 3
+SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal's number, as a shell reports it
+# A periodic checkpoint also follows any chunk that ends this long after the last one (README, "Running").
+CHECKPOINT_SECONDS = 600.0
 SEED_AXIS = "seed"
 # Columns that measure wall-clock time: they differ between two runs of the same command.
 TIMING_COLUMNS = ("fps",)
@@ -71,10 +91,25 @@ def _is_writer() -> bool:
     return jax.process_index() == 0
 
 
+def strict_json(data: Any, path: str = "") -> tuple[Any, list[str]]:
+    """``data`` with every non-finite float replaced by None, and the paths of those replaced."""
+    if isinstance(data, float) and not math.isfinite(data):
+        return None, [path or "."]
+    if isinstance(data, dict):
+        pairs = [(k, strict_json(v, f"{path}.{k}" if path else str(k))) for k, v in data.items()]
+        return {k: v for k, (v, _) in pairs}, [p for _, (_, bad) in pairs for p in bad]
+    if isinstance(data, (list, tuple)):
+        items = [strict_json(v, f"{path}[{i}]") for i, v in enumerate(data)]
+        return [v for v, _ in items], [p for _, bad in items for p in bad]
+    return data, []
+
+
 def _write_json(path: str, data: Any) -> None:
     if _is_writer():
-        with open(path, "w") as f:
-            json.dump(data, f, indent=2)
+        tmp = path + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(data, f, indent=2, allow_nan=False)
+        os.replace(tmp, path)
 
 
 def _write_rows(path: str, rows: list[dict[str, Any]], columns: Sequence[str] = METRIC_COLUMNS) -> None:
@@ -88,12 +123,95 @@ def _write_rows(path: str, rows: list[dict[str, Any]], columns: Sequence[str] = 
     os.replace(tmp, path)
 
 
-def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]
-             ) -> tuple[TrainConfig, HParams, str, bool, bool, int | None, tuple[str, int, int] | None]:
-    """Parse and check everything before anything is written.
+class StopRequest:
+    """Ctrl-C and SIGTERM, handled between chunks instead of as a KeyboardInterrupt inside JAX.
 
-    Returns (config, hparams, out, resume, quiet, devices, distributed), where distributed is None or
-    (coordinator address, number of processes, this process' id)."""
+    The first signal asks the host loop to stop at the end of the current chunk (after a checkpoint); while
+    nothing has trained yet (compiling), it stops at once. A second signal stops at once. "At once" is
+    ``os._exit``: the files on disk are complete (each is written to a temporary name and renamed), and
+    skipping the interpreter's teardown avoids the segmentation fault that ending Python while XLA's compiler
+    threads run gave (4 of 4 Ctrl-C presses during compilation, before this).
+    """
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.training = False  # set once the first chunk has started: from then on a stop saves first
+        self.message = ""  # what the line printed on an immediate stop says about the folder
+
+    def install(self) -> None:
+        # Its own copy of stderr: while brax and MuJoCo load, fd 2 points at /dev/null (_quiet.silenced).
+        self._stderr = os.dup(2)
+        for signum in SIGNAL_EXIT:
+            signal.signal(signum, self._handle)
+
+    def _say(self, text: str) -> None:
+        sys.stderr.flush()
+        os.write(getattr(self, "_stderr", 2), text.encode())
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        if self.signum is not None or not self.training:
+            self._say(f"\nrun.py: {name}: stopped{' before training started' if not self.training else ''}."
+                      f"{(' ' + self.message) if self.message else ''}\n")
+            os._exit(SIGNAL_EXIT[signum])
+        self.signum = signum
+        self._say(f"\nrun.py: {name}: stopping after the current chunk, with a checkpoint ({name} again stops at "
+                  "once)\n")
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+    @property
+    def exit_code(self) -> int:
+        return SIGNAL_EXIT.get(self.signum, 130)
+
+
+def _in_worker(fn):
+    """``fn()`` in a thread while the main thread waits in short joins, so that a signal is handled when it
+    arrives rather than when a long JAX call (a compilation, a chunk) returns."""
+    box: dict[str, Any] = {}
+
+    def run():
+        try:
+            box["value"] = fn()
+        except BaseException as err:  # re-raised in the main thread
+            box["error"] = err
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(0.1)
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+def checkpoint_steps(out: str) -> list[int]:
+    """Steps of the complete checkpoints in ``out`` (orbax renames a finished save to its step; a save in
+    progress has another name), read without importing orbax."""
+    folder = os.path.join(out, "checkpoints")
+    if not os.path.isdir(folder):
+        return []
+    return sorted(int(name) for name in os.listdir(folder) if name.isdigit())
+
+
+class Plan(NamedTuple):
+    """What main() will do, decided before anything is written."""
+
+    config: TrainConfig
+    hparams: HParams
+    out: str
+    resuming: bool  # continue the folder's run (from its latest checkpoint, or from the start if it has none)
+    quiet: bool
+    devices: int | None
+    distributed: tuple[str, int, int] | None
+    notes: list[str]  # lines to print first (a shortened warm-up, changed hyperparameters)
+    changed_hparams: dict[str, float]  # traced hyperparameters --resume changes (applied to the restored state)
+
+
+def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> Plan:
+    """Parse and check everything before anything is written."""
     args = build_parser(presets).parse_args(argv)
     distributed = None
     given = [args.coordinator is not None, args.num_processes is not None, args.process_id is not None]
@@ -106,57 +224,95 @@ def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]
     overrides = config_overrides(args)
     if args.preset is not None and args.preset not in presets:
         raise ConfigError(f"unknown --preset {args.preset!r}; valid: {', '.join(sorted(presets)) or 'none'}")
+    notes: list[str] = []
     if args.resume is not None:
-        if overrides or args.out is not None or args.preset is not None:
-            names = ", ".join("--" + k.replace("_", "-") for k in overrides) or "--out / --preset"
-            raise ConfigError(f"--resume continues the saved config; drop {names}")
-        out = args.resume
-        config_path = os.path.join(out, "config.json")
-        try:
-            with open(config_path) as f:
-                saved = json.load(f)
-            config, hparams = from_dict(saved)
-        except (OSError, ValueError, KeyError, TypeError) as err:
-            raise ConfigError(f"--resume {out!r} is not a readable spgjax run folder ({type(err).__name__}: "
-                              f"{str(err).splitlines()[0] if str(err) else 'no config.json'})")
-        if not os.path.isdir(os.path.join(out, "checkpoints")):
-            raise ConfigError(f"--resume {out!r} holds no checkpoints/ folder")
-        return config, hparams, out, True, args.quiet, args.devices, distributed
-    config, hparams = resolve(overrides, presets.get(args.preset) if args.preset else None)
+        return _prepare_resume(args, overrides, distributed, notes)
+    config, hparams = resolve(overrides, presets.get(args.preset) if args.preset else None, notes)
     out = args.out or os.path.join("results", f"{config.algo}-{config.env}-{time.strftime('%Y%m%d-%H%M%S')}")
     # Under jax.distributed only process 0 checks: the others may find the folder it has just begun.
     first_process = distributed is None or distributed[2] == 0
+    resuming = False
     if first_process and os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
-        raise ConfigError(f"--out {out!r} already exists and is not empty; choose a new folder, or --resume it")
-    return config, hparams, out, False, args.quiet, args.devices, distributed
+        saved = _read_config(out) if os.path.isdir(out) else None
+        if saved is None or checkpoint_steps(out) or os.path.exists(os.path.join(out, "summary.json")):
+            raise ConfigError(f"--out {out!r} already exists and is not empty; choose a new folder, or --resume it")
+        if saved != (config, hparams):
+            raise ConfigError(f"--out {out!r} holds a run that stopped before its first checkpoint, with other "
+                              f"settings; choose a new folder, or --resume it")
+        # The same command on a folder stopped before its first checkpoint: start it again there.
+        notes.append(f"{out} holds this run, stopped before its first checkpoint: starting it again")
+        resuming = True
+    return Plan(config, hparams, out, resuming, args.quiet, args.devices, distributed, notes, {})
+
+
+def _read_config(out: str) -> tuple[TrainConfig, HParams] | None:
+    try:
+        with open(os.path.join(out, "config.json")) as f:
+            return from_dict(json.load(f))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _prepare_resume(args, overrides: dict[str, Any], distributed, notes: list[str]) -> Plan:
+    out = args.resume
+    if args.out is not None or args.preset is not None:
+        raise ConfigError("--resume continues the saved config; drop " + ("--out" if args.out else "--preset"))
+    try:
+        with open(os.path.join(out, "config.json")) as f:
+            saved = json.load(f)
+        config, hparams = from_dict(saved)
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"--resume {out!r} is not a readable spgjax run folder ({type(err).__name__}: "
+                          f"{str(err).splitlines()[0] if str(err) else 'no config.json'})")
+    static = sorted(k for k in overrides if k in TRAIN_FIELDS and k != "steps" and overrides[k] != getattr(config, k))
+    if static:
+        raise ConfigError(f"--resume keeps the run's static settings; drop {', '.join('--' + _flag(k) for k in static)} "
+                          "(--steps and the traced hyperparameters may change)")
+    steps = overrides.get("steps", config.steps)
+    done = checkpoint_steps(out)
+    if steps < (done[-1] if done else 0):
+        raise ConfigError(f"--steps {steps} is before the run's latest checkpoint ({done[-1]}); valid: at least "
+                          f"{done[-1]}")
+    hp_overrides = {k: v for k, v in overrides.items() if k in HPARAM_FIELDS}
+    # The saved schedule lengths (config.json holds them resolved) are kept: an extended run anneals as the run
+    # it extends was set to, so its first part is the same whatever the new length.
+    new_config, new_hparams = resolve({**dataclasses.asdict(config), **dataclasses.asdict(hparams), "steps": steps,
+                                       **hp_overrides})
+    changed = {k: getattr(new_hparams, k) for k in HPARAM_FIELDS if getattr(new_hparams, k) != getattr(hparams, k)}
+    if changed:
+        notes.append("changed on resume: " + ", ".join(f"--{_flag(k)} {v:g}" for k, v in changed.items()))
+    return Plan(new_config, new_hparams, out, True, args.quiet, args.devices, distributed, notes, changed)
 
 
 def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] | None = None) -> int:
+    stop = StopRequest()
+    if threading.current_thread() is threading.main_thread():
+        stop.install()
     try:
-        config, hparams, out, resuming, quiet, devices, distributed = _prepare(argv, presets or {})
+        plan = _prepare(argv, presets or {})
     except ConfigError as err:
         _fail(str(err))
-    if distributed is not None:
+    if plan.distributed is not None:
         import jax
 
         # One process per host, before any other JAX call: afterwards jax.devices() lists every host's devices
         # and the seed mesh spans them (README, "Several GPUs").
-        coordinator, num_processes, process_id = distributed
+        coordinator, num_processes, process_id = plan.distributed
         jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes, process_id=process_id)
     try:
-        return train_and_log(config, hparams, out, resuming=resuming, quiet=quiet, devices=devices)
+        return train_and_log(plan.config, plan.hparams, plan.out, resuming=plan.resuming, quiet=plan.quiet,
+                             devices=plan.devices, stop=stop, notes=plan.notes, changed_hparams=plan.changed_hparams)
     except ConfigError as err:  # raised before anything is written (the device count)
         _fail(str(err))
-    except KeyboardInterrupt:
-        sys.stderr.write(f"\nrun.py: interrupted; continue from the last checkpoint with: "
-                         f"python experiments/run.py --resume {out}\n")
-        return 130
 
 
 def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: bool = False, quiet: bool = False,
-                  devices: int | None = None) -> int:
+                  devices: int | None = None, stop: StopRequest | None = None, notes: Sequence[str] = (),
+                  changed_hparams: dict[str, float] | None = None) -> int:
     """Run (or resume) a sweep and write its folder. ``devices``: how many devices share the seeds
-    (``sharding.seed_device_count``; None picks the largest that divides the seed count)."""
+    (``sharding.seed_device_count``; None picks the largest that divides the seed count). Returns the exit
+    status: 0, EXIT_DIVERGED, or the stop signal's (``stop``)."""
+    stop = stop or StopRequest()
     import jax
     import numpy as np
 
@@ -172,9 +328,26 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         if not quiet and _is_writer():
             print(msg, file=sys.stderr, flush=True)
 
+    for note in notes:
+        log(f"spgjax: note: {note}")
     drifted = drift_message()
     if drifted:  # before building the env: an untested mujoco fails inside brax's loader with a traceback
         log(f"spgjax: warning: {drifted}")
+    metrics_path = os.path.join(out, "metrics.csv")
+    config_path = os.path.join(out, "config.json")
+    os.makedirs(out, exist_ok=True)
+    previous_steps = _read_config(out)[0].steps if resuming and os.path.exists(config_path) else None
+    summary_path = os.path.join(out, "summary.json")
+    if resuming and previous_steps == config.steps and not changed_hparams and os.path.exists(summary_path) \
+            and config.steps in checkpoint_steps(out):
+        log(f"spgjax: {out} is finished ({config.steps} steps); nothing to do (extend it with --resume {out} "
+            f"--steps N)")
+        return 0
+    # Before compiling: a folder stopped from here on can be resumed (README, "Running").
+    if not resuming or changed_hparams or previous_steps != config.steps:
+        _write_json(config_path, {**to_dict(config, hparams), **_history(config_path, config, changed_hparams)})
+    stop.message = f"Continue with: python experiments/run.py --resume {out}"
+
     trainer = make_train(config, seed_axis=SEED_AXIS)
     log(f"spgjax: {config.algo} on {config.env} ({trainer.env.obs_size} obs, {trainer.env.action_size} actions), "
         f"{config.seeds} seed(s) x {config.num_envs} env(s), {config.steps} steps, jax {jax.__version__} on "
@@ -184,20 +357,13 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
 
     seeds = [config.seed + i for i in range(config.seeds)]
     sweep = sweep_functions(trainer, hparams, seeds, mesh, SEED_AXIS)
-
-    metrics_path = os.path.join(out, "metrics.csv")
-    os.makedirs(out, exist_ok=True)
     checkpointer = Checkpointer(os.path.join(out, "checkpoints"))
     t_compile = time.perf_counter()
-    state = sweep.init()
+    state = _in_worker(sweep.init)
     rows: list[dict[str, Any]] = []
-    if resuming:
-        step = checkpointer.latest_step()
-        if step is None:
-            _fail(f"--resume {out!r}: no complete checkpoint in checkpoints/")
-        # Restored onto the same sharding as a fresh state (the checkpoint holds whole arrays, so any device
-        # count that divides the seeds can resume it).
-        state = put_seeds(checkpointer.restore(state, step), mesh)
+    step = checkpointer.latest_step() if resuming else None
+    if step is not None:
+        state = put_seeds(_restore(checkpointer, step, state, config, out, changed_hparams), mesh)
         try:
             check_seeds_in_step(gather(state.env_steps), gather(state.agent.num_updates))
         except ValueError as err:
@@ -207,26 +373,33 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         if os.path.exists(metrics_path):
             rows = [r for r in _read_rows(metrics_path) if int(r["step"]) <= step]
         log(f"spgjax: resumed from step {step}")
-    else:
-        _write_json(os.path.join(out, "config.json"), to_dict(config, hparams))
     columns = metric_columns(trainer.env.has_cost)
     _write_rows(metrics_path, rows, columns)
-    compiled_chunk = sweep.chunk.lower(state).compile()
+    env_steps = int(gather(state.env_steps)[0])
+    compiled = {}
+    if env_steps < config.steps:
+        length = config.chunk_end(env_steps) - env_steps
+        compiled[length] = _in_worker(lambda: sweep.chunk_of(length).lower(state).compile())
     compile_s = time.perf_counter() - t_compile
     log(f"spgjax: compiled in {compile_s:.1f}s")
 
-    start_chunk = int(gather(state.env_steps)[0]) // config.eval_every
     t_start = time.perf_counter()
-    last_test = float("nan")
-    for index in range(start_chunk, config.num_chunks):
+    last_saved, last_save_time = step, time.perf_counter()
+    stop.training = True
+    status = 0
+    while env_steps < config.steps:
+        length = config.chunk_end(env_steps) - env_steps
+        if length not in compiled:  # the shorter last chunk: compiled when it is reached
+            t0 = time.perf_counter()
+            compiled[length] = _in_worker(lambda: sweep.chunk_of(length).lower(state).compile())
+            compile_s += time.perf_counter() - t0
         t0 = time.perf_counter()
-        state, metrics = compiled_chunk(state)
-        metrics = gather(metrics)
+        state, metrics = _in_worker(lambda: _run_chunk(compiled[length], state, gather))
         dt = time.perf_counter() - t0
-        step = int(metrics.env_steps[0])
-        fps = config.eval_every / dt
+        env_steps = int(metrics.env_steps[0])
+        fps = length / dt
         for i, seed in enumerate(seeds):
-            rows.append({"step": step, "seed": seed, "test_return": _fmt(metrics.test_return[i]),
+            rows.append({"step": env_steps, "seed": seed, "test_return": _fmt(metrics.test_return[i]),
                          "train_return": _fmt(metrics.train_return[i]), "episodes": int(metrics.episodes[i]),
                          "critic_loss": _fmt(metrics.critic_loss[i]), "actor_loss": _fmt(metrics.actor_loss[i]),
                          "q_mean": _fmt(metrics.q_mean[i]), "improved": _fmt(metrics.improved[i]),
@@ -234,21 +407,110 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
             if trainer.env.has_cost:
                 rows[-1].update(test_cost=_fmt(metrics.test_cost[i]), train_cost=_fmt(metrics.train_cost[i]))
         _write_rows(metrics_path, rows, columns)
-        done = index + 1
-        if config.checkpoint_every and step % config.checkpoint_every == 0 and done < config.num_chunks:
-            checkpointer.save(step, state)
-        last_test = float(np.mean(metrics.test_return))
-        # The last chunk's pace: warm-up chunks (no updates) run many times faster than training ones.
-        remaining = (config.num_chunks - done) * dt
+        diverged = divergence(metrics, seeds)
+        if diverged:
+            where = (f"the last good checkpoint is step {last_saved}; continue from it with other hyperparameters, "
+                     f"e.g. python experiments/run.py --resume {out} --actor-lr {hparams.actor_lr / 10:g} "
+                     f"--critic-lr {hparams.critic_lr / 10:g}") if last_saved is not None else \
+                "no checkpoint was saved before it"
+            sys.stderr.write(f"run.py: error: training diverged at step {env_steps}: {diverged}; {where}\n")
+            status = EXIT_DIVERGED
+            break
+        chunk_index = -(-env_steps // config.eval_every)
+        periodic = config.checkpoint_chunks is not None and (
+            chunk_index % config.checkpoint_chunks == 0 or time.perf_counter() - last_save_time >= CHECKPOINT_SECONDS)
+        if env_steps < config.steps and (periodic or stop.requested):
+            _in_worker(lambda: checkpointer.save(env_steps, state))
+            last_saved, last_save_time = env_steps, time.perf_counter()
+        if stop.requested and env_steps < config.steps:
+            if _is_writer():  # said even with --quiet: it is the answer to the user's signal
+                sys.stderr.write(f"run.py: stopped at step {env_steps} with a checkpoint; continue with: python "
+                                 f"experiments/run.py --resume {out}\n")
+            status = stop.exit_code
+            break
+        remaining = (config.steps - env_steps) / max(fps, 1e-9)
         cost_note = f"  test cost {float(np.mean(metrics.test_cost)):7.1f}" if trainer.env.has_cost else ""
-        log(f"step {step:>9}/{config.steps}  {fps * config.seeds:>8.0f} steps/s  ETA {remaining:6.0f}s  "
-            f"test return {last_test:9.2f}{cost_note}")
+        log(f"step {env_steps:>9}/{config.steps}  {fps * config.seeds:>8.0f} steps/s  ETA {remaining:6.0f}s  "
+            f"test return {float(np.mean(metrics.test_return)):9.2f}{cost_note}")
 
-    final_step = config.steps
-    if checkpointer.latest_step() != final_step:
-        checkpointer.save(final_step, state)
+    if status == 0:
+        if checkpointer.latest_step() != config.steps:
+            _in_worker(lambda: checkpointer.save(config.steps, state))
+        checkpointer.close()
+        log(_write_summary(config, trainer, sweep, state, seeds, rows, out, gather, compile_s, t_start, num_devices))
+        return 0
     checkpointer.close()
-    result = gather(sweep.final_eval(state))
+    if stop.requested:
+        sys.stderr.flush()
+        os._exit(status)  # not a return: see StopRequest
+    return status
+
+
+def _run_chunk(compiled_chunk, state, gather):
+    state, metrics = compiled_chunk(state)
+    return state, gather(metrics)
+
+
+def divergence(metrics, seeds: Sequence[int]) -> str | None:
+    """The first non-finite quantity of a chunk, as "seed S: NAME is VALUE", or None. actor_loss counts only
+    where the actor was updated (it is nan by design in a chunk without actor updates)."""
+    import numpy as np
+
+    for i, seed in enumerate(seeds):
+        if not metrics.finite[i]:
+            return f"seed {seed}: the actor or critic parameters are not finite"
+        for name in ("critic_loss", "q_mean") + (("actor_loss",) if metrics.actor_updates[i] > 0 else ()):
+            value = float(getattr(metrics, name)[i])
+            if not np.isfinite(value):
+                return f"seed {seed}: {name} is {value}"
+    return None
+
+
+def _history(config_path: str, config: TrainConfig, changed: dict[str, float] | None) -> dict[str, Any]:
+    """config.json's "history": each resume that changed the traced hyperparameters or the length."""
+    try:
+        with open(config_path) as f:
+            history = json.load(f).get("history", [])
+    except (OSError, ValueError):
+        history = []
+    if changed:
+        history.append({"hparams": changed})
+    return {"history": history} if history else {}
+
+
+def _restore(checkpointer, step: int, template, config: TrainConfig, out: str, changed_hparams):
+    """The checkpoint at ``step`` restored into ``template``'s structure. A run extended to more steps may have
+    a larger replay buffer (its capacity is min(--buffer-size, --steps)): the checkpoint is read at the size it
+    was saved with and padded (``replay.pad_capacity``). Changed traced hyperparameters are applied."""
+    import jax
+
+    from spgjax.replay import pad_capacity
+
+    saved = _read_saved_capacity(checkpointer, step, template)
+    if saved is not None and saved != config.replay_capacity:
+        like = template.replace(replay=pad_capacity(template.replay, saved, shrink=True))
+        state = checkpointer.restore(like, step)
+        state = state.replace(replay=pad_capacity(state.replay, config.replay_capacity))
+    else:
+        state = checkpointer.restore(template, step)
+    if changed_hparams:
+        from spgjax.train import with_hparams
+
+        state = with_hparams(state, changed_hparams)
+    return state
+
+
+def _read_saved_capacity(checkpointer, step: int, template) -> int | None:
+    """The replay capacity of the checkpoint at ``step``: the length of its stored rewards (after the seed axis)."""
+    shape = checkpointer.saved_shape(step, ("replay", "data", "reward"))
+    return None if shape is None else int(shape[1])
+
+
+def _write_summary(config, trainer, sweep, state, seeds, rows, out, gather, compile_s, t_start, num_devices):
+    import jax
+    import numpy as np
+
+    result = gather(_in_worker(lambda: jax.block_until_ready(sweep.final_eval(state))))
     per_seed = [{"seed": seed, "mean": float(result.mean[i]), "max": float(result.max[i]),
                  "std": float(result.std[i]), "returns": [float(r) for r in result.returns[i]]}
                 for i, seed in enumerate(seeds)]
@@ -264,21 +526,24 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
                        "across_seeds": {"mean": float(means.mean()), "std": float(means.std()),
                                         "max": float(max(p["max"] for p in per_seed)),
                                         "min_seed_mean": float(means.min())}},
-        "last_test_return": {str(r["seed"]): float(r["test_return"]) for r in rows if int(r["step"]) == final_step},
+        "last_test_return": {str(r["seed"]): float(r["test_return"]) for r in rows if int(r["step"]) == config.steps},
     }
     if trainer.env.has_cost:
         costs = np.asarray([p["cost_mean"] for p in per_seed])
         summary["final_eval"]["across_seeds"].update(cost_mean=float(costs.mean()), cost_std=float(costs.std()))
         summary["last_test_cost"] = {str(r["seed"]): float(r["test_cost"]) for r in rows
-                                     if int(r["step"]) == final_step}
+                                     if int(r["step"]) == config.steps}
+    summary, non_finite = strict_json(summary)
+    if non_finite:
+        summary["non_finite"] = non_finite  # written as null above
     _write_json(os.path.join(out, "summary.json"), summary)
     _write_json(os.path.join(out, "timing.json"),
                 {"compile_s": compile_s, "train_s": time.perf_counter() - t_start,
                  "device": jax.devices()[0].device_kind, "devices": num_devices, "processes": jax.process_count(),
                  "jax": jax.__version__})
-    cost_note = (f", episode cost {summary['final_eval']['across_seeds']['cost_mean']:.1f}" if trainer.env.has_cost
-                 else "")
-    log(f"spgjax: final evaluation ({config.final_eval_episodes} x {config.episode_length} steps): mean "
-        f"{summary['final_eval']['across_seeds']['mean']:.2f}{cost_note} across {config.seeds} seed(s); "
-        f"written to {out}")
-    return 0
+    across = summary["final_eval"]["across_seeds"]
+    cost = across.get("cost_mean")
+    cost_note = f", episode cost {cost:.1f}" if cost is not None else ""
+    return (f"spgjax: final evaluation ({config.final_eval_episodes} x {config.episode_length} steps): mean "
+            f"{_fmt(across['mean'] if across['mean'] is not None else float('nan'))}{cost_note} across "
+            f"{config.seeds} seed(s); written to {out}")

@@ -96,6 +96,7 @@ class SweepFunctions(NamedTuple):
 
     init: Callable[[], Any]  # () -> the vmapped TrainState, one key per seed
     chunk: jax.stages.Wrapped  # state -> (state, metrics); the state is donated
+    chunk_of: Callable[[int], jax.stages.Wrapped]  # env steps -> a chunk of that length (the shorter last one)
     final_eval: jax.stages.Wrapped  # state -> EvalResult
 
 
@@ -111,7 +112,6 @@ def sweep_functions(trainer, hparams, seeds: Sequence[int], mesh: Mesh | None, s
     def init_all(keys):
         return jax.vmap(trainer.init, in_axes=(0, None))(keys, hparams)
 
-    chunk = jax.vmap(trainer.chunk, axis_name=seed_axis)
     final_eval = jax.vmap(trainer.final_eval)
     if mesh is None:
         keys_fn, init_fn = jax.jit(make_keys), jax.jit(init_all)
@@ -119,6 +119,14 @@ def sweep_functions(trainer, hparams, seeds: Sequence[int], mesh: Mesh | None, s
         # The keys are made under jit with the seed sharding, so that they exist only where they are used
         # (also across processes under jax.distributed); each device then runs vmap over its own seeds.
         keys_fn, init_fn = jax.jit(make_keys, out_shardings=seed_sharding(mesh)), jax.jit(shard_seeds(init_all, mesh))
-        chunk, final_eval = shard_seeds(chunk, mesh), shard_seeds(final_eval, mesh)
-    return SweepFunctions(init=lambda: init_fn(keys_fn()), chunk=jax.jit(chunk, donate_argnums=0),
-                          final_eval=jax.jit(final_eval))
+        final_eval = shard_seeds(final_eval, mesh)
+    cache: dict[int, jax.stages.Wrapped] = {}
+
+    def chunk_of(env_steps: int) -> jax.stages.Wrapped:
+        if env_steps not in cache:
+            fn = jax.vmap(trainer.chunk_of(env_steps), axis_name=seed_axis)
+            cache[env_steps] = jax.jit(fn if mesh is None else shard_seeds(fn, mesh), donate_argnums=0)
+        return cache[env_steps]
+
+    return SweepFunctions(init=lambda: init_fn(keys_fn()), chunk=chunk_of(trainer.chunk_steps),
+                          chunk_of=chunk_of, final_eval=jax.jit(final_eval))

@@ -13,6 +13,7 @@ followed by an in-jit evaluation of the deterministic policy. Python only runs b
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -52,6 +53,8 @@ class ChunkMetrics(NamedTuple):
     actor_loss: jax.Array  # mean over the updates where the actor was updated (nan if none)
     q_mean: jax.Array
     improved: jax.Array  # SPG: mean fraction of rows whose search improved on mu(s) (nan for DDPG/TD3)
+    actor_updates: jax.Array  # actor updates in this chunk (TD3's delay, warm-up: fewer than the critic's)
+    finite: jax.Array  # 1.0 if every actor and critic parameter is finite at the chunk's end (the NaN guard)
 
 
 class EvalResult(NamedTuple):
@@ -65,12 +68,14 @@ class EvalResult(NamedTuple):
 
 class Trainer(NamedTuple):
     init: Callable[[jax.Array, Any], TrainState]  # (key, hparams) -> state
-    chunk: Callable[[TrainState], tuple[TrainState, ChunkMetrics]]
+    chunk: Callable[[TrainState], tuple[TrainState, ChunkMetrics]]  # config.eval_every env steps
+    chunk_of: Callable[[int], Callable[[TrainState], tuple[TrainState, ChunkMetrics]]]  # a chunk of n env steps
     evaluate: Callable[[Any, jax.Array, int], EvalResult]  # (actor_params, key, episodes)
     final_eval: Callable[[TrainState], EvalResult]
     env: VecEnv
     networks: Networks
     replay: ReplayBuffer
+    chunk_steps: int  # env steps of ``chunk`` (config.eval_every)
 
 
 # HParams is a plain frozen dataclass (config.py imports no JAX); registered here as a pytree so that it
@@ -98,6 +103,21 @@ def check_seeds_in_step(env_steps, num_updates) -> None:
         if values.size and np.any(values != values[0]):
             raise ValueError(f"the seeds of one sweep must be at the same step, but their {name} are "
                              f"{', '.join(str(v) for v in sorted(set(values.tolist())))}; run such states apart")
+
+
+def with_hparams(state: TrainState, changes: dict[str, float]) -> TrainState:
+    """A state (vmapped or not) with traced hyperparameters changed: in ``state.hparams`` and, for the learning
+    rates, in the optimiser states that carry them (optax.inject_hyperparams). What --resume with
+    --actor-lr (say) applies to the restored checkpoint."""
+    hp = dataclasses.replace(state.hparams, **{k: jnp.full_like(getattr(state.hparams, k), v)
+                                               for k, v in changes.items()})
+    agent = state.agent
+    for name, field in (("actor_lr", "actor_opt_state"), ("critic_lr", "critic_opt_state")):
+        if name in changes:
+            opt = getattr(agent, field)
+            lr = jnp.full_like(opt.hyperparams["learning_rate"], changes[name])
+            agent = agent.replace(**{field: opt._replace(hyperparams={**opt.hyperparams, "learning_rate": lr})})
+    return state.replace(hparams=hp, agent=agent)
 
 
 def traced_run_defaults(config: TrainConfig, hp: HParams) -> HParams:
@@ -213,8 +233,15 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         return EvalResult(returns=returns, mean=jnp.mean(returns), max=jnp.max(returns), std=jnp.std(returns),
                           costs=costs, cost_mean=jnp.mean(costs))
 
-    def chunk(state: TrainState) -> tuple[TrainState, ChunkMetrics]:
-        state, out = jax.lax.scan(iteration, state, None, length=config.iters_per_chunk)
+    def chunk_of(env_steps: int):
+        """A chunk of ``env_steps`` environment steps (a multiple of num_envs) and its evaluation: the last
+        chunk of a run whose eval_every does not divide its steps is shorter."""
+        if env_steps <= 0 or env_steps % n_envs:
+            raise ValueError(f"a chunk of {env_steps} env steps is not a positive multiple of num_envs {n_envs}")
+        return functools.partial(chunk, iterations=env_steps // n_envs)
+
+    def chunk(state: TrainState, iterations: int = config.iters_per_chunk) -> tuple[TrainState, ChunkMetrics]:
+        state, out = jax.lax.scan(iteration, state, None, length=iterations)
         eval_key, run_key = jax.random.split(state.key)
         state = state.replace(key=run_key)
         test = evaluate(state.agent.actor_params, eval_key, config.eval_episodes)
@@ -232,7 +259,13 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
             # sums, so these are means over the actor updates that ran.
             actor_loss=jnp.where(n_actor >= 1, jnp.sum(m.actor_loss) / n_actor, jnp.nan),
             q_mean=jnp.sum(m.q_mean * out["trained"]) / n_trained,
-            improved=jnp.where(n_actor >= 1, jnp.sum(m.improved) / n_actor, jnp.nan))
+            improved=jnp.where(n_actor >= 1, jnp.sum(m.improved) / n_actor, jnp.nan),
+            actor_updates=jnp.sum(m.actor_updated) * config.updates_per_iter,
+            # One reduction over the parameters per chunk: the host checks it between chunks, so divergence is
+            # caught without a sync inside the chunk.
+            finite=jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
+                                      jax.tree.leaves((state.agent.actor_params, state.agent.critic_params))]))
+            .astype(jnp.float32))
         return state, metrics
 
     def final_eval(state: TrainState) -> EvalResult:
@@ -240,5 +273,5 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         # leaves the training state untouched.
         return evaluate(state.agent.actor_params, jax.random.fold_in(state.key, 0x5EED), config.final_eval_episodes)
 
-    return Trainer(init=init, chunk=chunk, evaluate=evaluate, final_eval=final_eval, env=env, networks=networks,
-                   replay=replay)
+    return Trainer(init=init, chunk=chunk, chunk_of=chunk_of, evaluate=evaluate, final_eval=final_eval, env=env,
+                   networks=networks, replay=replay, chunk_steps=config.eval_every)

@@ -112,6 +112,21 @@ def test_outputs_and_same_command_twice_identical(tmp_path):
     assert _table(tmp_path / "a" / "metrics.csv") == _table(tmp_path / "b" / "metrics.csv")
     rows = _table(tmp_path / "a" / "metrics.csv", drop=())
     assert [int(r["step"]) for r in rows] == [200, 200, 400, 400, 600, 600]
+    # Checkpoints by default: every tenth of the run in whole chunks (here every chunk), the newest two kept.
+    assert sorted(os.listdir(tmp_path / "a" / "checkpoints")) == ["400", "600"]
+    # A finished run resumed with nothing to do says so and changes nothing.
+    timing = (tmp_path / "a" / "timing.json").read_text()
+    again = run(["--resume", str(tmp_path / "a")])
+    assert again.returncode == 0 and "nothing to do" in again.stderr, again.stderr
+    assert (tmp_path / "a" / "timing.json").read_text() == timing
+    # Extended to 1000 steps, it equals a run asked for 1000 from the start (DDPG: no schedule follows the length
+    # here, and the replay buffer grows from 600 to 1000 slots).
+    longer = run(["--resume", str(tmp_path / "b"), "--steps", "1000", "--quiet"])
+    assert longer.returncode == 0, longer.stderr
+    fresh = run(TINY + ["--steps", "1000", "--seeds", "2", "--algo", "ddpg", "--out", str(tmp_path / "c")])
+    assert fresh.returncode == 0, fresh.stderr
+    assert _table(tmp_path / "b" / "metrics.csv") == _table(tmp_path / "c" / "metrics.csv")
+    assert (tmp_path / "b" / "summary.json").read_text() == (tmp_path / "c" / "summary.json").read_text()
     assert {r["seed"] for r in rows} == {"0", "1"}
     assert {"test_return", "fps", "critic_loss", "actor_loss", "q_mean"} <= set(rows[0])
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
@@ -135,9 +150,13 @@ def test_kill_and_resume_gives_identical_results(tmp_path):
     assert _table(out / "metrics.csv") == _table(tmp_path / "full" / "metrics.csv")
 
 
-def test_resume_rejects_other_flags(tmp_path):
-    result = run(["--resume", str(tmp_path), "--steps", "10"])
-    assert result.returncode == 2 and "--steps" in result.stderr
+def test_resume_rejects_static_flags(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "config.json").write_text(json.dumps({"train": {"algo": "td3", "steps": 400}, "hparams": {}}))
+    result = run(["--resume", str(out), "--batch-size", "16"])
+    assert result.returncode == 2 and "--batch-size" in result.stderr and "static" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
 
 
 def test_preset_applies_under_explicit_flags(tmp_path):

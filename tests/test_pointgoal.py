@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import spgjax  # noqa: F401 - registers the PointGoal envs with brax
+import spgjax.envs  # noqa: F401 - registers the PointGoal envs with brax
 from spgjax import pointgoal as pg
 from spgjax.checkpoint import Checkpointer
 from spgjax.config import POINTGOAL_ENVS

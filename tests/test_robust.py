@@ -1,0 +1,94 @@
+"""Runs that survive what users do (run.py end to end): Ctrl-C and SIGTERM, divergence, short runs."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from test_cli import ROOT, RUN, TINY, _table, run
+
+
+def _start(args):
+    return subprocess.Popen(RUN + args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(predicate, proc, timeout=300):
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None and not predicate():
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before the signal could be sent"
+
+
+def test_sigint_during_compilation_then_same_command_runs(tmp_path):
+    out = tmp_path / "run"
+    args = TINY + ["--algo", "td3", "--steps", "400", "--out", str(out)]
+    proc = _start(args)
+    _wait_for(lambda: (out / "config.json").exists(), proc)  # written before compiling
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "stopped before training started" in err and "Segmentation" not in err and "Traceback" not in err
+    assert not (out / "summary.json").exists()
+    assert not [s for s in os.listdir(out / "checkpoints") if s.isdigit()] if (out / "checkpoints").exists() else True
+    again = run(args)  # the same command reuses the folder it left
+    assert again.returncode == 0, again.stderr
+    assert [int(r["step"]) for r in _table(out / "metrics.csv")] == [200, 400]
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_during_training_saves_a_checkpoint(tmp_path, signum, code):
+    out = tmp_path / "run"
+    proc = _start(TINY + ["--algo", "td3", "--steps", "20000", "--checkpoint-every", "0", "--out", str(out)])
+    _wait_for(lambda: (out / "metrics.csv").exists() and len(_table(out / "metrics.csv")) >= 1, proc)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    steps = sorted(int(s) for s in os.listdir(out / "checkpoints") if s.isdigit())
+    assert len(steps) == 1 and 0 < steps[0] < 20000, steps  # the chunk it was in, checkpointed
+    assert f"--resume {out}" in err and "Segmentation" not in err and "Traceback" not in err
+    assert max(int(r["step"]) for r in _table(out / "metrics.csv")) == steps[0]
+
+
+def test_divergence_stops_with_one_line_and_a_good_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    # Updates start at step 201, so the checkpoint at 200 holds no update at the absurd learning rate; the
+    # chunk after it diverges (critic loss inf at step 400 on a 2-core CPU).
+    result = run(TINY + ["--algo", "ddpg", "--steps", "2000", "--checkpoint-every", "200", "--actor-lr", "1e6",
+                         "--critic-lr", "1e6", "--warmup-steps", "201", "--out", str(out)])
+    assert result.returncode == 3, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.startswith("run.py: error")]
+    assert len(lines) == 1 and "diverged at step" in lines[0] and "seed 0" in lines[0], result.stderr
+    assert not (out / "summary.json").exists()
+    good = max(int(s) for s in os.listdir(out / "checkpoints") if s.isdigit())
+    assert f"last good checkpoint is step {good}" in lines[0]
+    # Continued from it with a sane learning rate, it finishes, and summary.json is strict JSON.
+    resumed = run(["--resume", str(out), "--actor-lr", "1e-3", "--critic-lr", "1e-3", "--quiet"])
+    assert resumed.returncode == 0, resumed.stderr
+    summary = json.loads((out / "summary.json").read_text(), parse_constant=lambda c: pytest.fail(c))
+    assert summary["steps"] == 2000
+    config = json.loads((out / "config.json").read_text())
+    assert config["hparams"]["actor_lr"] == 1e-3 and config["history"] == [{"hparams": {"actor_lr": 1e-3,
+                                                                                        "critic_lr": 1e-3}}]
+    rows = _table(out / "metrics.csv")
+    assert [int(r["step"]) for r in rows] == list(range(200, 2001, 200))
+    assert all(math.isfinite(float(r["critic_loss"])) for r in rows if int(r["step"]) > good)
+
+
+def test_short_run_shortens_the_default_warmup_and_ends_with_a_short_chunk(tmp_path):
+    out = tmp_path / "run"
+    args = [a for a in TINY if a not in ("--quiet",)]
+    i = args.index("--warmup-steps")
+    args = args[:i] + args[i + 2:]  # the default warm-up, 10,000 steps
+    result = run(args + ["--algo", "td3", "--steps", "5e2", "--out", str(out)])
+    assert result.returncode == 0, result.stderr
+    assert "shortened to 50" in result.stderr
+    rows = _table(out / "metrics.csv")
+    assert [int(r["step"]) for r in rows] == [200, 400, 500]  # the last chunk is 100 steps
+    assert float(rows[-1]["critic_loss"]) > 0
+    # Given explicitly, a warm-up that leaves no update is an error that suggests a value.
+    bad = run(TINY + ["--steps", "500", "--warmup-steps", "600", "--out", str(tmp_path / "bad")])
+    assert bad.returncode == 2 and "--warmup-steps 50" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
