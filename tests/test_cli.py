@@ -100,16 +100,12 @@ def _table(path, drop=("fps",)):
         return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(f)]
 
 
-def test_outputs_and_same_command_twice_identical(tmp_path):
+def test_outputs_extension_and_determinism(tmp_path):
     args = TINY + ["--steps", "600", "--seeds", "2", "--algo", "ddpg"]
     a = run(args + ["--out", str(tmp_path / "a")])
     assert a.returncode == 0, a.stderr
-    b = run(args + ["--out", str(tmp_path / "b")])
-    assert b.returncode == 0, b.stderr
     for name in ["config.json", "metrics.csv", "summary.json", "checkpoints"]:
         assert (tmp_path / "a" / name).exists()
-    assert (tmp_path / "a" / "summary.json").read_text() == (tmp_path / "b" / "summary.json").read_text()
-    assert _table(tmp_path / "a" / "metrics.csv") == _table(tmp_path / "b" / "metrics.csv")
     rows = _table(tmp_path / "a" / "metrics.csv", drop=())
     assert [int(r["step"]) for r in rows] == [200, 200, 400, 400, 600, 600]
     # Checkpoints by default: every tenth of the run in whole chunks (here every chunk), the newest two kept.
@@ -120,13 +116,14 @@ def test_outputs_and_same_command_twice_identical(tmp_path):
     assert again.returncode == 0 and "nothing to do" in again.stderr, again.stderr
     assert (tmp_path / "a" / "timing.json").read_text() == timing
     # Extended to 1000 steps, it equals a run asked for 1000 from the start (DDPG: no schedule follows the length
-    # here, and the replay buffer grows from 600 to 1000 slots).
-    longer = run(["--resume", str(tmp_path / "b"), "--steps", "1000", "--quiet"])
+    # here, and the replay buffer grows from 600 to 1000 slots). The equality of two processes' files is also
+    # the determinism check (tests/test_train.py checks it within one process).
+    longer = run(["--resume", str(tmp_path / "a"), "--steps", "1000", "--quiet"])
     assert longer.returncode == 0, longer.stderr
     fresh = run(TINY + ["--steps", "1000", "--seeds", "2", "--algo", "ddpg", "--out", str(tmp_path / "c")])
     assert fresh.returncode == 0, fresh.stderr
-    assert _table(tmp_path / "b" / "metrics.csv") == _table(tmp_path / "c" / "metrics.csv")
-    assert (tmp_path / "b" / "summary.json").read_text() == (tmp_path / "c" / "summary.json").read_text()
+    assert _table(tmp_path / "a" / "metrics.csv") == _table(tmp_path / "c" / "metrics.csv")
+    assert (tmp_path / "a" / "summary.json").read_text() == (tmp_path / "c" / "summary.json").read_text()
     assert {r["seed"] for r in rows} == {"0", "1"}
     assert {"test_return", "fps", "critic_loss", "actor_loss", "q_mean"} <= set(rows[0])
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
