@@ -92,3 +92,12 @@ def test_short_run_shortens_the_default_warmup_and_ends_with_a_short_chunk(tmp_p
     # Given explicitly, a warm-up that leaves no update is an error that suggests a value.
     bad = run(TINY + ["--steps", "500", "--warmup-steps", "600", "--out", str(tmp_path / "bad")])
     assert bad.returncode == 2 and "--warmup-steps 50" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_strict_json_names_what_it_nulls():
+    from spgjax.runner import strict_json
+
+    data, bad = strict_json({"mean": float("nan"), "per_seed": [{"returns": [1.0, float("inf")]}], "n": 3})
+    assert data == {"mean": None, "per_seed": [{"returns": [1.0, None]}], "n": 3}
+    assert bad == ["mean", "per_seed[0].returns[1]"]
+    json.dumps(data, allow_nan=False)  # strict
