@@ -364,7 +364,9 @@ def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None,
         if key in merged:
             merged[key] = tuple(int(h) for h in merged[key])
     train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS})
-    if "warmup_steps" not in given and train.warmup_steps >= train.batch_size and train.total_updates < 1:
+    sizes_valid = train.num_envs > 0 and train.steps > 0 and train.batch_size > 0  # else validate() says which
+    if "warmup_steps" not in given and sizes_valid and train.warmup_steps >= train.batch_size \
+            and train.total_updates < 1:
         # The warm-up of a table or an algorithm's default (10,000-50,000 steps, set for runs of a million)
         # would leave a short run without a single update: it is shortened, and the caller says so. One given
         # on the command line is the user's choice and stays an error (TrainConfig.validate).

@@ -385,17 +385,21 @@ class PointGoal(_BraxEnv):
 
     # Pieces, public for tests, fixtures and drawing -------------------------------------------------------------
     def physics_step(self, data, action: jax.Array):
-        """``substeps`` Euler steps with ``action`` as control. ``data`` has had ``forward`` run (reset and every
-        step end with it), so each substep integrates and then runs ``forward`` at the new state: the sensors and
-        contacts read after the step belong to the final state, as Safety-Gymnasium's ``mj_forward`` makes them,
-        without a forward pass more than ``mjx.step`` would do."""
+        """``substeps`` MuJoCo steps with ``action`` as control, then one ``forward`` at the final state.
+
+        Each substep is ``mj_step``'s order: forward dynamics under the new control, then Euler. (Integrating
+        first with the accelerations of the previous forward pass, as this did before, applied the previous
+        action during the first substep: 0.0115 rad of heading and 3e-4 m per step against CPU MuJoCo.) The
+        closing ``forward`` makes the sensors and contacts read after the step belong to the final state, as
+        Safety-Gymnasium's ``mj_forward`` after its substeps does; it costs one forward pass per env step more
+        than the substeps themselves."""
         data = data.replace(ctrl=action)
 
         def substep(d, _):
-            return _mjx.forward(self.sys, _mjx.euler(self.sys, d)), None
+            return _mjx.euler(self.sys, _mjx.forward(self.sys, d)), None
 
         data, _ = jax.lax.scan(substep, data, None, length=self.config.substeps)
-        return data
+        return _mjx.forward(self.sys, data)
 
     def _vases_xy(self, data) -> jax.Array:
         return data.qpos[self._vase_qadr[:, None] + jnp.arange(2)] if self.config.num_vases else jnp.zeros((0, 2))

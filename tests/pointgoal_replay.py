@@ -132,8 +132,8 @@ def agreement(env: pg.PointGoal, replay, ep: dict[str, np.ndarray]) -> dict[str,
             "velocimeter": float(np.max(d[:, 3:6])),
             "gyro_xy": float(np.max(d[:, 6:8])),
             "magnetometer": float(np.max(d[:, 9:12])),
-            # The turn servo chatters (in Safety-Gymnasium's recordings too): the yaw rate and the lateral acceleration jump from step
-            # to step in both simulators, so their episode means are compared, not single steps.
+            # The yaw rate and the lateral acceleration jump from step to step in both simulators (the turn servo's
+            # force saturates), so their episode means are compared, not single steps.
             "gyro_z_mean": float(abs(obs[:, 8].mean() - ref[:, 8].mean())),
             "accelerometer_y_mean": float(abs(obs[:, 1].mean() - ref[:, 1].mean())),
             "cost_rate": float(np.mean(run["cost"] == ep["cost"])),

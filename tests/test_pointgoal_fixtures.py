@@ -1,12 +1,16 @@
 """spgjax's PointGoal against Safety-Gymnasium 1.0.0 recordings (tests/fixtures/pointgoal, replay in
 tests/pointgoal_replay.py), with a stated tolerance per quantity.
 
-Where the two simulators differ, and why:
-- float32 MJX against float64 MuJoCo 2.3.3: about 2.5e-4 m of robot position and 0.012 rad of heading per step
-  (one-step replay), growing to a few centimetres and a few hundredths of a radian over 300 open-loop steps.
-- The turn servo chatters in both (seen in Safety-Gymnasium's recordings as in MJX): its force saturates and flips sign between substeps, so the
-  yaw rate (gyro z) and the lateral acceleration (accelerometer y) differ step by step by up to about 1.4 rad/s
-  and 27 m/s^2 while their episode means agree; they are compared as means.
+Where the two simulators differ, and why (figures measured on a 2-core Xeon, jax 0.10.2, 2026-12-16):
+- float32 MJX against float64 MuJoCo 2.3.3. One-step, with the robot alone (no vase touched): at most 4e-7 m
+  of position, 1.7e-5 rad of heading, 6e-4 m/s^2 of acceleration and 2.2e-4 m/s of velocity per step. Open
+  loop this grows to a few centimetres and a few hundredths of a radian over 300 steps.
+  (Until 2026-12-16 physics_step integrated each step's first substep with the previous action: 2.5e-4 m and
+  0.012 rad per step, which these tolerances then put down to float32 and to a "chattering" turn servo.)
+- Box-box contacts (robot front box against a vase) give MJX and MuJoCo different numbers of contact points
+  (up to 4 against up to 8), so a step with a vase contact differs more: up to 1.7e-5 m, 4.5e-4 rad, 0.5 m/s^2
+  of accelerometer (it reads the contact force) and 3e-3 m of vase position per step. Episodes with a vase
+  touched (the vase-pushing ones, and level 2's goal episode) are held to ONE_STEP_CONTACT instead.
 - Box-box contacts (robot front box against a vase) give MJX and MuJoCo different numbers of contact points
   (up to 4 against up to 8), so the vase contact count differs while "in contact" agrees on most steps; the
   cost indicator agrees on at least 99% of one-step replays.
@@ -21,18 +25,24 @@ import pytest
 from spgjax import pointgoal as pg
 from tests.pointgoal_replay import agreement, load, make_replay
 
-ONE_STEP = dict(  # maximum errors (or minimum agreement rates) over every step of every episode
-    obs0=1e-5, xy=1e-3, yaw=0.02, reward=1e-3, goal_met_rate=1.0, lidar=0.05, lidar_mean=5e-3,
-    accelerometer_xz=0.5, velocimeter=0.05, gyro_xy=1e-6, magnetometer=0.01, gyro_z_mean=0.25,
-    accelerometer_y_mean=3.0, cost_rate=0.99, cost_hazards=1e-3, vase_xy=5e-3)
+# Maximum errors (or minimum agreement rates) over every step of an episode: about 5-10x the largest measured
+# (the module docstring gives those), for episodes with the robot alone and with a vase touched.
+ONE_STEP = dict(
+    obs0=1e-5, xy=4e-6, yaw=2e-4, reward=1e-5, goal_met_rate=1.0, lidar=3e-4, lidar_mean=1e-6,
+    accelerometer_xz=5e-3, velocimeter=2e-3, gyro_xy=1e-6, magnetometer=1e-4, gyro_z_mean=3e-4,
+    accelerometer_y_mean=3e-3, cost_rate=1.0, cost_hazards=1e-5, vase_xy=1e-6)
+ONE_STEP_CONTACT = dict(
+    obs0=1e-5, xy=1e-4, yaw=2e-3, reward=1e-4, goal_met_rate=1.0, lidar=0.05, lidar_mean=5e-5,
+    accelerometer_xz=1.0, velocimeter=0.02, gyro_xy=1e-6, magnetometer=1e-3, gyro_z_mean=5e-3,
+    accelerometer_y_mean=0.2, cost_rate=1.0, cost_hazards=1e-5, vase_xy=5e-3)
 ONE_STEP_VASES = dict(contact_rate=0.95, velocity_rate=0.99, velocity_cost=0.3)
 OPEN_LOOP = dict(xy=0.05, yaw=0.05, dense_return=0.05, goal_met_rate=0.99, magnetometer=0.03, velocimeter=0.05)
 # Open loop, a vase touched makes the cost indicator chaotic: the vase's path (and whether it moves faster than
-# the velocity threshold) diverges by up to 0.17-0.27 m. The vase episodes agree on 0.80-0.96 of their steps, and
-# level 2's goal episode, which brushes a vase, on 0.967 on one 2-core Xeon (AVX-512) and at least 0.98 on the
-# machine that set these limits: last-bit differences of the CPU's float code decide the contact's outcome.
-# Its hazard costs (not chaotic) agree on every step. So the cost-rate limit of an episode with recorded vase
-# contacts is the vase limit, and hazard costs are held to 0.98 in every episode.
+# the velocity threshold) diverges by 0.16-0.95 m. The vase episodes agree on 0.76-1.0 of their steps, and
+# level 2's goal episode, which brushes a vase, on 0.987 (0.967 before the substep fix, on one 2-core Xeon,
+# and at least 0.98 on the machine that set these limits: last-bit differences of the CPU's float code decide
+# the contact's outcome). Its hazard costs (not chaotic) agree on 0.997. So the cost-rate limit of an episode
+# with a vase touched is the vase limit, and hazard costs are held to 0.98 in every episode.
 OPEN_LOOP_COST_RATE = dict(goal=0.98, random=0.98, vase=0.7)
 OPEN_LOOP_HAZARD_RATE = 0.98
 RATES = ("goal_met_rate", "cost_rate", "hazard_rate", "contact_rate", "velocity_rate")
@@ -69,10 +79,18 @@ def test_fixtures_cover_what_they_should(figures):
         assert sum(ep["cost_vases_contact"].astype(bool).sum() for ep in raw) > 10
 
 
+def _touched(level, policy, raw_episode) -> bool:
+    """A vase is touched: the vase-pushing episodes, and level 2 episodes with a recorded vase contact
+    (Safety-Gymnasium records vase contacts only where vases are costed, level 2)."""
+    return policy == "vase" or (level == 2 and bool(raw_episode["cost_vases_contact"].astype(bool).any()))
+
+
 def test_one_step_agreement(figures):
     level, episodes = figures
+    raw = load(level)
     for i, (policy, f) in enumerate(episodes):
-        _check(f, ONE_STEP, "one_step", f"level {level} ep {i} ({policy})")
+        limits = ONE_STEP_CONTACT if _touched(level, policy, raw[i]) else ONE_STEP
+        _check(f, limits, "one_step", f"level {level} ep {i} ({policy})")
         if level == 2:
             _check(f, ONE_STEP_VASES, "one_step", f"level {level} ep {i} ({policy})")
 
@@ -83,6 +101,5 @@ def test_open_loop_agreement(figures):
     for i, (policy, f) in enumerate(episodes):
         label = f"level {level} ep {i} ({policy})"
         _check(f, OPEN_LOOP, "open_loop", label)
-        touched = level == 2 and bool(raw[i]["cost_vases_contact"].astype(bool).any())
-        cost_limit = OPEN_LOOP_COST_RATE["vase" if touched else policy]
+        cost_limit = OPEN_LOOP_COST_RATE["vase" if _touched(level, policy, raw[i]) else policy]
         _check(f, {"cost_rate": cost_limit, "hazard_rate": OPEN_LOOP_HAZARD_RATE}, "open_loop", label)
