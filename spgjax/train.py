@@ -137,7 +137,11 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
     ``seed_axis``: when the functions run under ``jax.vmap(..., axis_name=seed_axis)`` over seeds, naming the
     axis lets the loop's branches (warm-up, TD3's delay, env resets) stay real branches instead of selects
     (``ops.any_across``); results are unchanged. Leave it None when the functions are not vmapped by name.
+
+    Schedule lengths left at 0 (a config built by hand rather than by ``config.resolve``) follow the run, as
+    ``config.with_run_defaults`` says; ``init`` fills the traced ones the same way (``traced_run_defaults``).
     """
+    config = with_run_defaults(config, HParams())[0]
     env = env if env is not None else make_env(config.env, config.backend, config.episode_length)
     networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
                              config.critic_action_layer, config.num_critics)
