@@ -363,7 +363,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     rows: list[dict[str, Any]] = []
     step = checkpointer.latest_step() if resuming else None
     if step is not None:
-        state = put_seeds(_restore(checkpointer, step, state, config, out, changed_hparams), mesh)
+        state = put_seeds(_restore(checkpointer, step, state, config, changed_hparams), mesh)
         try:
             check_seeds_in_step(gather(state.env_steps), gather(state.agent.num_updates))
         except ValueError as err:
@@ -478,15 +478,15 @@ def _history(config_path: str, config: TrainConfig, changed: dict[str, float] | 
     return {"history": history} if history else {}
 
 
-def _restore(checkpointer, step: int, template, config: TrainConfig, out: str, changed_hparams):
+def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hparams):
     """The checkpoint at ``step`` restored into ``template``'s structure. A run extended to more steps may have
     a larger replay buffer (its capacity is min(--buffer-size, --steps)): the checkpoint is read at the size it
     was saved with and padded (``replay.pad_capacity``). Changed traced hyperparameters are applied."""
-    import jax
-
     from spgjax.replay import pad_capacity
 
-    saved = _read_saved_capacity(checkpointer, step, template)
+    # The replay capacity it was saved with: the length of its stored rewards (after the seed axis).
+    shape = checkpointer.saved_shape(step, ("replay", "data", "reward"))
+    saved = None if shape is None else int(shape[1])
     if saved is not None and saved != config.replay_capacity:
         like = template.replace(replay=pad_capacity(template.replay, saved, shrink=True))
         state = checkpointer.restore(like, step)
@@ -498,12 +498,6 @@ def _restore(checkpointer, step: int, template, config: TrainConfig, out: str, c
 
         state = with_hparams(state, changed_hparams)
     return state
-
-
-def _read_saved_capacity(checkpointer, step: int, template) -> int | None:
-    """The replay capacity of the checkpoint at ``step``: the length of its stored rewards (after the seed axis)."""
-    shape = checkpointer.saved_shape(step, ("replay", "data", "reward"))
-    return None if shape is None else int(shape[1])
 
 
 def _write_summary(config, trainer, sweep, state, seeds, rows, out, gather, compile_s, t_start, num_devices):
