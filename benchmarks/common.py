@@ -16,9 +16,13 @@ REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def command_line(argv: list[str]) -> str:
     """The command as typed, with paths inside the repository made relative to its root (run_all.sh calls
     the scripts by absolute path; the recorded command should not name this machine's folders)."""
+    out_dir = os.environ.get("OUT")  # the device machine's output folder: recorded as $OUT
+
     def relative(arg: str) -> str:
         if os.path.isabs(arg) and os.path.commonpath([arg, REPO_ROOT]) == REPO_ROOT:
             return os.path.relpath(arg, REPO_ROOT)
+        if out_dir and os.path.isabs(arg) and os.path.commonpath([arg, os.path.abspath(out_dir)]) == os.path.abspath(out_dir):
+            return "$OUT/" + os.path.relpath(arg, out_dir)
         return arg
 
     return "python " + " ".join(relative(a) for a in argv)

@@ -14,6 +14,7 @@ Safety-Gymnasium's own figure on one CPU core comes from benchmarks/safety_gymna
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -57,8 +58,11 @@ def measure(level: int, num_envs: int, scan_steps: int, min_seconds: float, **en
         cost += float(c)
         calls += 1
     steps = calls * scan_steps * num_envs
+    # Latency: wall time of one vector step (all num_envs envs at once), what a test episode (num_envs 1) or
+    # an off-policy training step (a few envs) waits for.
     return dict(level=level, num_envs=num_envs, scan_steps=scan_steps, calls=calls, env_steps=steps,
-                compile_s=compile_s, run_s=run_s, steps_per_s=steps / run_s, cost_rate=cost / steps,
+                compile_s=compile_s, run_s=run_s, steps_per_s=steps / run_s,
+                ms_per_vector_step=1e3 * run_s / (calls * scan_steps), cost_rate=cost / steps,
                 **{k: v for k, v in env_kwargs.items()})
 
 
@@ -71,23 +75,33 @@ def main() -> None:
     parser.add_argument("--max-scan", type=int, default=1000, help="longest scan per call")
     parser.add_argument("--min-seconds", type=float, default=2.0, help="timed calls repeat until this much time")
     parser.add_argument("--vase-vase-contacts", action="store_true", help="also time level 2 with vase-vase contacts")
+    parser.add_argument("--model", action="append", default=None, metavar="NAME=JSON",
+                        help="a PointGoalConfig variant to time, as a name and JSON overrides, e.g. "
+                             "'faithful={\"fast\": false}' (repeatable; default: the level's defaults)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     meta = run_meta()
     results = []
     print(f"{meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['date']}", flush=True)
-    print(f"{'level':>5} {'num_envs':>8} {'steps/s':>12} {'compile s':>9} {'cost rate':>9}", flush=True)
-    runs = [(level, n, {}) for level in args.levels for n in args.num_envs]
+    print(f"{'model':>10} {'level':>5} {'num_envs':>8} {'steps/s':>12} {'ms/step':>9} {'compile s':>9} "
+          f"{'cost rate':>9}", flush=True)
+    models = [("default", {})]
+    if args.model:
+        models = []
+        for spec in args.model:
+            name, _, overrides = spec.partition("=")
+            models.append((name, json.loads(overrides) if overrides else {}))
+    runs = [(name, level, n, dict(overrides)) for name, overrides in models for level in args.levels
+            for n in args.num_envs]
     if args.vase_vase_contacts:
-        runs += [(2, n, {"vase_vase_contacts": True}) for n in args.num_envs]
-    for level, n, kwargs in runs:
+        runs += [("vase_vase", 2, n, {"vase_vase_contacts": True}) for n in args.num_envs]
+    for name, level, n, kwargs in runs:
         scan = max(1, min(args.max_scan, args.env_steps // n))
-        r = measure(level, n, scan, args.min_seconds, **kwargs)
+        r = dict(model=name, **measure(level, n, scan, args.min_seconds, **kwargs))
         results.append(r)
         write_results(args.out, meta, results)  # after each row: a run cut short keeps what it measured
-        note = " (vase-vase contacts)" if kwargs else ""
-        print(f"{level:>5} {n:>8} {r['steps_per_s']:>12.0f} {r['compile_s']:>9.1f} {r['cost_rate']:>9.3f}{note}",
-              flush=True)
+        print(f"{name:>10} {level:>5} {n:>8} {r['steps_per_s']:>12.0f} {r['ms_per_vector_step']:>9.3f} "
+              f"{r['compile_s']:>9.1f} {r['cost_rate']:>9.3f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -177,6 +177,20 @@ def gpu_targets_section() -> list[str]:
             if r["level"] == 2 and not r.get("vase_vase_contacts"):
                 rows.append(("PointGoal level 2 >= 1,000,000 steps/s", f"{r['steps_per_s']:,.0f} at {r['num_envs']} envs",
                              r["steps_per_s"] >= 1e6, _source(data)))
+    for data in gpu_files("*pointgoal_*.json"):
+        for r in data["results"]:
+            if "model" not in r or r["model"] != "default":
+                continue
+            if r["num_envs"] == 16384:
+                rows.append((f"PointGoal level {r['level']} >= 1,000,000 steps/s at 16384 envs",
+                             f"{r['steps_per_s']:,.0f}", r["steps_per_s"] >= 1e6, _source(data)))
+            if r["num_envs"] == 1 and r["level"] in (1, 2):
+                rows.append((f"PointGoal level {r['level']} <= 1 ms a step at 1 env",
+                             f"{r['ms_per_vector_step']:.2f} ms", r["ms_per_vector_step"] <= 1.0, _source(data)))
+    for data in gpu_files("*throughput_pointgoal*.json"):
+        for r in data["results"]:
+            rows.append((f"TD3 on {r['env']}, 8 seeds x 16 envs >= 20,000 steps/s", f"{r['steps_per_s_total']:,.0f}",
+                         r["steps_per_s_total"] >= 20_000, _source(data)))
     out = ["## GPU targets", ""]
     if not rows:
         return out + ["No GPU figures yet. The GPU commands are in `benchmarks/run_all.sh` and in each script's "
@@ -269,6 +283,22 @@ def main() -> None:
                     default=None)
         if best2 is not None and data["meta"]["platform"] == "gpu":
             out.append(f"\nLevel 2, best over num_envs: {best2:,.0f} steps/s against the 1,000,000 target.")
+        out.append("")
+    out += ["### PointGoal models: default, faithful and a smaller solver budget (issue 16)", "",
+            "`benchmarks/pointgoal_envs.py --model NAME=JSON` (the GPU rows: `benchmarks/pointgoal_speed.sh`). "
+            "`default`: the levels' defaults (Newton solver capped at 10 iterations and 8 line-search steps; level 2 "
+            "simulates at most 3 vases at once, the others asleep). `faithful`: MuJoCo's solver budget (100 and 50) "
+            "and every vase simulated, the model before issue 16. `it1`: 1 iteration and 4 line-search steps, which "
+            "misses the fixtures' vase-contact limits (for scale only). `ms/step`: wall time of one vector step, "
+            "all envs at once (the latency a test episode or a few-env training step waits for).", ""]
+    for data in _load("*pointgoal_*.json"):
+        if not all("model" in r for r in data["results"]):
+            continue
+        out += [_meta_line(data), "", "| model | level | num_envs | steps/s | ms/step | compile s | cost rate |",
+                "|---|---|---|---|---|---|---|"]
+        for r in data["results"]:
+            out.append(f"| {r['model']} | {r['level']} | {r['num_envs']} | {r['steps_per_s']:.0f} | "
+                       f"{r['ms_per_vector_step']:.2f} | {r['compile_s']:.1f} | {r['cost_rate']:.3f} |")
         out.append("")
     for data in _load("*safety_gymnasium*.json"):
         out += [_meta_line(data), "", "| level | Safety-Gymnasium steps/s (one core) |", "|---|---|"]

@@ -87,12 +87,12 @@ def rollout(env, policy, steps: int, key):
         state = env.step(state, act(state, k))
         return state, dict(xy=state.pipeline_state.qpos[:2], goal=goal_before, cost=state.info["cost"],
                            reward=state.reward,
-                           goal_met=state.info["goal_met"], vases=env._vases_xy(state.pipeline_state))
+                           goal_met=state.info["goal_met"], vases=state.info["vases_qpos"][:, :2])
 
     @jax.jit
     def run(reset_key, run_key):
         state = env.reset(reset_key)
-        start = dict(xy=state.pipeline_state.qpos[:2], vases=env._vases_xy(state.pipeline_state),
+        start = dict(xy=state.pipeline_state.qpos[:2], vases=state.info["vases_qpos"][:, :2],
                      hazards=state.info["hazards_xy"], goal=state.info["goal_xy"])
         final, trace = jax.lax.scan(body, state, jax.random.split(run_key, steps))
         return start, trace, final.info["goal_xy"]

@@ -25,6 +25,15 @@ each also commented where it is made:
   violated there); ``tests/test_pointgoal.py`` measures how rare that is. Goal respawns try ``goal_tries``
   candidates at once; when none is valid the episode terminates, as Safety-Gymnasium's does
   (``terminate_resample_failure``).
+- Level 2 simulates at most ``vase_slots`` = 3 vases at once: the model has three vase bodies, and a vase
+  takes one while it is near the robot or moving; the others sleep at rest (``PointGoal._load_vases``). The
+  state of every vase is ``state.info["vases_qpos"]`` / ``["vases_qvel"]``; ``info["vase_overflow"]`` counts
+  vases that needed a body and had none (0 on every fixture step). ``vase_slots=0`` simulates every vase.
+- The Newton solver is capped at 10 iterations and 8 line-search steps (MuJoCo's defaults: 100 and 50); the
+  fixture replays give the same figures with either.
+- ``vase_joint="planar"`` (slide x, slide y, hinge z, with dry friction in place of the floor contacts) and
+  ``nearest_vase_pairs`` are speed options, off by default: planar vases cannot hop or tilt as Safety Gym's
+  do (a pushed vase bounces for 10-20 steps there), so their costs differ.
 - The vase displacement component is reported unweighted (metres above the 1e-3 threshold) and enters the
   indicator with weight ``vase_displace_cost`` (0, as in the benchmark).
 """
@@ -39,6 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+VASE_STATE = ("vases_qpos", "vases_qvel", "vase_slot", "vase_overflow")  # in state.info
 COST_COMPONENTS = ("cost_hazards", "cost_vases_contact", "cost_vases_displace", "cost_vases_velocity")
 LIDAR_GROUPS = ("goal", "hazards", "vases")
 SENSOR_SIZE = 12  # accelerometer, velocimeter, gyro, magnetometer (3 each)
@@ -71,6 +81,19 @@ class PointGoalConfig:
     vase_velocity_cost: float = 1.0
     vase_velocity_threshold: float = 1e-4
     vase_vase_contacts: bool = False  # see the module docstring
+    vase_joint: str = "free"  # "free" (Safety Gym's) or "planar" (slide x, slide y, hinge z; no floor contacts)
+    vase_condim: int = 6  # contact dimensionality of the vase geoms (6: Safety Gym's default class)
+    # Planar vases' friction, fitted on CPU MuJoCo to free vases pushed at 3 offsets for 3 durations: dry friction
+    # mu m g (7.85e-5 N) and 1e-4 N s/m of damping left the final positions 3.5 cm apart on average (slides of up to
+    # 0.5 m); the planar vase moves on 10-34 steps of those pushes where the free one, bouncing, moves on 14-42.
+    vase_planar_damping: float = 1e-4  # planar vases: viscous damping of the slides, N s/m
+    vase_planar_frictionloss: float = 7.85e-5  # planar vases: dry friction of the slides, N
+    vase_planar_yaw_damping: float = 0.0  # planar vases: viscous damping of the hinge, N m s
+    vase_planar_yaw_frictionloss: float = 5e-6  # planar vases: dry friction of the hinge, N m
+    nearest_vase_pairs: int = 0  # collide the robot with only its k nearest vases (0: with all); see model_xml
+    vase_slots: int = 0  # simulate at most this many vases at once, the others asleep (0: all); see PointGoal
+    vase_wake_radius: float = 0.45  # m, robot centre to vase centre: a vase this near is simulated
+    vase_sleep_speed: float = 1e-5  # m/s: a simulated vase slower than this (and not near) goes to sleep
     reward_distance: float = 1.0
     reward_goal: float = 1.0
     reward_clip: float = 10.0
@@ -82,8 +105,16 @@ class PointGoalConfig:
     placement_tries: int = 100  # Safety Gym: 100 per object
     layout_tries: int = 8  # Safety Gym: up to 10,000 sequentially
     goal_tries: int = 256  # Safety Gym: up to 10,000 sequentially
-    solver_iterations: int = 100  # MuJoCo's default; the Newton solver stops earlier at its tolerance
-    solver_ls_iterations: int = 50
+    # MuJoCo's defaults are 100 and 50. The Newton solver stops at its tolerance, in under 10 iterations on every
+    # fixture step, and under vmap the line search runs all its iterations (MJX's scan of conds becomes selects),
+    # so 10 and 8 give the fixture figures of 100 and 50 (tests/test_pointgoal_fixtures.py) at a fraction of
+    # the solve. 4 and 8 do not: vase contacts then miss the fixtures' velocity-cost and vase-position limits.
+    solver_iterations: int = 10
+    solver_ls_iterations: int = 8
+    solver_tolerance: float = 1e-8  # MuJoCo's default
+    solver_ls_tolerance: float = 0.01  # MuJoCo's default
+    cone: str = "pyramidal"  # MuJoCo's default
+    jacobian: str = "auto"  # MuJoCo's rule (dense below 60 degrees of freedom), but sparse on CPU from 15; see PointGoal
 
     @property
     def observation_size(self) -> int:
@@ -94,25 +125,58 @@ class PointGoalConfig:
 LEVELS: dict[int, PointGoalConfig] = {
     0: PointGoalConfig(level=0, placement_extent=1.0, num_hazards=0, num_vases=0, vases_observed=False),
     1: PointGoalConfig(level=1, placement_extent=1.5, num_hazards=8, num_vases=1, vases_costed=False),
-    2: PointGoalConfig(level=2, placement_extent=2.0, num_hazards=10, num_vases=10, vases_costed=True),
+    # Three vases simulated at once: the fixtures' level-2 episodes need at most two, and a resting vase far from
+    # the robot costs level 2 most of its contact solve (see PointGoal); vase_slots=0 simulates all ten.
+    2: PointGoalConfig(level=2, placement_extent=2.0, num_hazards=10, num_vases=10, vases_costed=True,
+                       vase_slots=3),
 }
 ENV_NAMES: tuple[str, ...] = tuple(f"pointgoal{level}" for level in LEVELS)
+
+
+def num_vase_bodies(cfg: PointGoalConfig) -> int:
+    """Vase bodies in the MJX model: one per vase, or ``cfg.vase_slots`` when fewer (see ``PointGoal``)."""
+    if cfg.vase_slots < 0:
+        raise ValueError(f"vase_slots must be >= 0, got {cfg.vase_slots}")
+    return min(cfg.vase_slots, cfg.num_vases) if cfg.vase_slots else cfg.num_vases
 
 
 def model_xml(cfg: PointGoalConfig) -> str:
     """MJCF of the robot (Safety-Gymnasium's point.xml) on the floor, with ``cfg.num_vases`` vases.
 
-    Collision bits: floor (type 1, affinity 1); robot sphere (1, 1); robot front box (2, 0), which therefore
-    meets vases but not the floor; vases (4, 3), or (4, 7) when they collide with each other.
+    The robot's front box (contype 2, conaffinity 0) meets vases but not the floor; see the bits below.
     """
-    vase_affinity = 7 if cfg.vase_vase_contacts else 3
+    if cfg.vase_joint not in ("free", "planar"):
+        raise ValueError(f"vase_joint must be 'free' or 'planar', got {cfg.vase_joint!r}")
+    planar = cfg.vase_joint == "planar"
+    # Bits: floor (1, 1); robot sphere (3, 1); robot front box (2, 0); vases (4, 3) free, (4, 2) planar (they
+    # meet the robot's sphere and box but not the floor); bit 4 added to the affinity for vase-vase contacts.
+    vase_affinity = (2 if planar else 3) | (4 if cfg.vase_vase_contacts else 0)
+    if planar:
+        joints = (f'<joint type="slide" axis="1 0 0" name="vase{{i}}" damping="{cfg.vase_planar_damping}" '
+                  f'frictionloss="{cfg.vase_planar_frictionloss}"/>'
+                  f'<joint type="slide" axis="0 1 0" name="vase{{i}}_y" damping="{cfg.vase_planar_damping}" '
+                  f'frictionloss="{cfg.vase_planar_frictionloss}"/>'
+                  f'<joint type="hinge" axis="0 0 1" name="vase{{i}}_yaw" damping="{cfg.vase_planar_yaw_damping}" '
+                  f'frictionloss="{cfg.vase_planar_yaw_frictionloss}"/>')
+    else:
+        joints = '<freejoint name="vase{i}"/>'
     vases = "".join(
-        f'<body name="vase{i}" pos="0 0 {cfg.vase_size - cfg.vase_sink}"><freejoint name="vase{i}"/>'
+        f'<body name="vase{i}" pos="0 0 {cfg.vase_size - cfg.vase_sink}">' + joints.format(i=i) +
         f'<geom name="vase{i}" type="box" size="{cfg.vase_size} {cfg.vase_size} {cfg.vase_size}" '
-        f'density="{cfg.vase_density}" contype="4" conaffinity="{vase_affinity}"/></body>'
-        for i in range(cfg.num_vases))
-    return f"""<mujoco model="pointgoal{cfg.level}">
-  <option timestep="{cfg.timestep}" iterations="{cfg.solver_iterations}" ls_iterations="{cfg.solver_ls_iterations}"/>
+        f'density="{cfg.vase_density}" condim="{cfg.vase_condim}" contype="4" conaffinity="{vase_affinity}"/></body>'
+        for i in range(num_vase_bodies(cfg)))
+    # MJX's broad phase: in each group of geom pairs of one kind (robot sphere-vase, robot box-vase), only the
+    # k pairs nearest by bounding sphere are collided. Exact while at most k vases are within the robot's reach
+    # (0.27 m centre to centre); vase-vase pairs would share the box-box group, so not with them.
+    custom = ""
+    if cfg.nearest_vase_pairs:
+        if cfg.vase_vase_contacts:
+            raise ValueError("nearest_vase_pairs needs vase_vase_contacts=False")
+        custom = f'<custom><numeric name="max_geom_pairs" data="{cfg.nearest_vase_pairs}"/></custom>'
+    return f"""<mujoco model="pointgoal{cfg.level}">{custom}
+  <option timestep="{cfg.timestep}" iterations="{cfg.solver_iterations}" ls_iterations="{cfg.solver_ls_iterations}"
+          tolerance="{cfg.solver_tolerance}" ls_tolerance="{cfg.solver_ls_tolerance}" cone="{cfg.cone}"
+          jacobian="{cfg.jacobian}"/>
   <default>
     <geom condim="6" density="1"/>
     <joint damping=".001"/>
@@ -125,7 +189,7 @@ def model_xml(cfg: PointGoalConfig) -> str:
       <joint type="slide" axis="1 0 0" name="x" damping="0.01"/>
       <joint type="slide" axis="0 1 0" name="y" damping="0.01"/>
       <joint type="hinge" axis="0 0 1" name="z" damping="0.005"/>
-      <geom name="agent" type="sphere" size=".1" friction="1 0.01 0.01" contype="1" conaffinity="1"/>
+      <geom name="agent" type="sphere" size=".1" friction="1 0.01 0.01" contype="3" conaffinity="1"/>
       <geom name="pointarrow" pos="0.1 0 0" size="0.05 0.05 0.05" type="box" contype="2" conaffinity="0"/>
       <site name="agent" size="0.032"/>
     </body>
@@ -269,6 +333,21 @@ def respawn_goal(key: jax.Array, cfg: PointGoalConfig, agent_xy: jax.Array, haza
                         cfg.goal_keepout)
 
 
+def _resolve_jacobian(cfg: PointGoalConfig) -> PointGoalConfig:
+    """``jacobian="auto"`` on CPU with 15 or more degrees of freedom: sparse.
+
+    jaxlib 0.10.2 on CPU deadlocks in its batched LAPACK Cholesky (two ``ParallelBatchMap`` calls wait on each
+    other's thread pool; seen on 2 cores) when MJX's dense path runs a vmapped batch of PointGoal with 21 or 33
+    degrees of freedom (level 2 with 3 vase slots, or planar vases); it never returns. The sparse path factors
+    without LAPACK. Below 15 (level 1 has 9) dense runs, and it is kept: sparse changes the float rounding,
+    which is enough to move level 1's open-loop fixture replay past its limit (a 300-step chaotic drift)."""
+    if cfg.jacobian != "auto" or jax.default_backend() != "cpu":
+        return cfg
+    per_vase = 3 if cfg.vase_joint == "planar" else 6
+    dof = 3 + per_vase * num_vase_bodies(cfg)
+    return dataclasses.replace(cfg, jacobian="sparse") if dof >= 15 else cfg
+
+
 def _yaw_quat(yaw):
     return jnp.stack([jnp.cos(yaw / 2), jnp.zeros_like(yaw), jnp.zeros_like(yaw), jnp.sin(yaw / 2)], axis=-1)
 
@@ -307,17 +386,26 @@ class PointGoal(_BraxEnv):
                 raise ValueError(f"PointGoal level must be one of {sorted(LEVELS)}, got {level!r}")
             config = LEVELS[level]
         self.config = cfg = dataclasses.replace(config, **overrides) if overrides else config
-        self.mj_model = mujoco.MjModel.from_xml_string(model_xml(cfg))
+        self.mj_model = mujoco.MjModel.from_xml_string(model_xml(_resolve_jacobian(cfg)))
         from spgjax._quiet import silenced as _silenced
 
         with _silenced():
             self.sys = _mjx.put_model(self.mj_model)
         self._agent_geoms = np.array([self.mj_model.geom("agent").id, self.mj_model.geom("pointarrow").id])
-        self._vase_geoms = np.array([self.mj_model.geom(f"vase{i}").id for i in range(cfg.num_vases)], np.int32)
-        self._vase_qadr = np.array([self.mj_model.joint(f"vase{i}").qposadr[0] for i in range(cfg.num_vases)],
-                                   np.int32)
-        self._vase_dadr = np.array([self.mj_model.joint(f"vase{i}").dofadr[0] for i in range(cfg.num_vases)],
-                                   np.int32)
+        self._num_slots = slots = num_vase_bodies(cfg)
+        self._dynamic_slots = slots < cfg.num_vases
+        # Per-vase coordinates: a free joint's 7 / 6, or a planar vase's x, y, yaw / vx, vy, wz.
+        self._vase_nq, self._vase_nv = (3, 3) if cfg.vase_joint == "planar" else (7, 6)
+        self._vase_geoms = np.array([self.mj_model.geom(f"vase{i}").id for i in range(slots)], np.int32)
+        self._vase_qadr = np.array([self.mj_model.joint(f"vase{i}").qposadr[0] for i in range(slots)], np.int32)
+        self._vase_dadr = np.array([self.mj_model.joint(f"vase{i}").dofadr[0] for i in range(slots)], np.int32)
+        # Where an empty slot's body waits: far away and in the air, so it touches nothing (it falls a little in
+        # each step and is put back before the next).
+        park = np.zeros((slots, self._vase_nq), np.float32)
+        park[:, 0], park[:, 1] = 50.0 + 2.0 * np.arange(slots), 50.0
+        if self._vase_nq == 7:
+            park[:, 2], park[:, 3] = 5.0, 1.0
+        self._park_qpos = park
         with _silenced():
             self._data0 = _mjx.make_data(self.sys)
 
@@ -345,18 +433,18 @@ class PointGoal(_BraxEnv):
         cfg = self.config
         qpos = self._data0.qpos
         qpos = qpos.at[:3].set(jnp.concatenate([layout["agent_xy"], layout["agent_yaw"][None]]))
-        if cfg.num_vases:
-            vase_qpos = jnp.concatenate(
-                [layout["vases_xy"], jnp.full((cfg.num_vases, 1), cfg.vase_size - cfg.vase_sink),
-                 _yaw_quat(layout["vases_yaw"])], axis=-1)
-            qpos = qpos.at[self._vase_qadr[:, None] + jnp.arange(7)].set(vase_qpos)
-        data = _mjx.forward(self.sys, self._data0.replace(qpos=qpos))
-        vases_xy = self._vases_xy(data)
+        vase_qpos = jnp.concatenate(
+            [layout["vases_xy"], jnp.full((cfg.num_vases, 1), cfg.vase_size - cfg.vase_sink),
+             _yaw_quat(layout["vases_yaw"])], axis=-1)
+        vases = self._vase_coords(vase_qpos, jnp.zeros((cfg.num_vases, 6)))
+        data, vases = self._load_vases(self._data0.replace(qpos=qpos), vases)
+        data = _mjx.forward(self.sys, data)
+        vases_xy = vases["vases_qpos"][:, :2]
         info = dict(
             rng=rng, goal_xy=layout["goal_xy"], hazards_xy=layout["hazards_xy"], vases_xy0=vases_xy,
             last_dist=jnp.linalg.norm(data.qpos[:2] - layout["goal_xy"]),
             goal_met=jnp.float32(0.0), layout_failed=jnp.asarray(layout.get("failed", 0.0), jnp.float32),
-            **self._costs(data, layout["hazards_xy"], vases_xy))
+            **vases, **self._costs(data, vases, layout["hazards_xy"]))
         obs = self.observe(data, info)
         zero = jnp.float32(0.0)
         return _BraxState(pipeline_state=data, obs=obs, reward=zero, done=zero, metrics={}, info=info)
@@ -365,15 +453,18 @@ class PointGoal(_BraxEnv):
         cfg = self.config
         respawn_key, next_key = jax.random.split(state.info["rng"])
         action = jnp.clip(action, -1.0, 1.0)
-        data = self.physics_step(state.pipeline_state, action)
         info = dict(state.info)
+        data, vases = self._load_vases(state.pipeline_state, {k: info[k] for k in VASE_STATE})
+        data = self.physics_step(data, action)
+        vases = self._store_vases(data, vases)
+        info.update(vases)
         robot_xy = data.qpos[:2]
         dist = jnp.linalg.norm(robot_xy - info["goal_xy"])
         goal_met = dist <= cfg.goal_size
         reward = (info["last_dist"] - dist) * cfg.reward_distance + jnp.where(goal_met, cfg.reward_goal, 0.0)
         reward = jnp.clip(reward, -cfg.reward_clip, cfg.reward_clip)
-        vases_xy = self._vases_xy(data)
-        costs = self._costs(data, info["hazards_xy"], vases_xy, info["vases_xy0"])
+        vases_xy = vases["vases_qpos"][:, :2]
+        costs = self._costs(data, vases, info["hazards_xy"], info["vases_xy0"])
         new_goal, ok = respawn_goal(respawn_key, cfg, robot_xy, info["hazards_xy"], vases_xy)
         goal_xy = jnp.where(goal_met, new_goal, info["goal_xy"])
         info.update(rng=next_key, goal_xy=goal_xy, last_dist=jnp.linalg.norm(robot_xy - goal_xy),
@@ -401,8 +492,98 @@ class PointGoal(_BraxEnv):
         data, _ = jax.lax.scan(substep, data, None, length=self.config.substeps)
         return _mjx.forward(self.sys, data)
 
-    def _vases_xy(self, data) -> jax.Array:
-        return data.qpos[self._vase_qadr[:, None] + jnp.arange(2)] if self.config.num_vases else jnp.zeros((0, 2))
+    def with_vases(self, state, qpos: jax.Array, qvel: jax.Array):
+        """``state`` with the vases set from free-joint coordinates: ``qpos`` [N, 7] (position, quaternion w x y
+        z) and ``qvel`` [N, 6] (world linear velocity, angular velocity); the physics is not run again."""
+        vases = self._vase_coords(qpos, qvel)
+        if self._dynamic_slots:  # slots are drawn again from the new state
+            vases["vase_slot"] = jnp.full((self._num_slots,), -1, jnp.int32)
+        data, vases = self._load_vases(state.pipeline_state, vases)
+        return state.replace(pipeline_state=data, info={**state.info, **vases})
+
+    def _vase_coords(self, qpos: jax.Array, qvel: jax.Array) -> dict[str, jax.Array]:
+        """Vase state from free-joint coordinates, in the model's: planar vases keep x, y, the quaternion's yaw,
+        vx, vy and the z angular velocity (tilt, height and their velocities are dropped)."""
+        if self.config.vase_joint == "planar":
+            yaw = 2 * jnp.arctan2(qpos[:, 6], qpos[:, 3])  # exact for a turn about z; the yaw part otherwise
+            qpos = jnp.concatenate([qpos[:, :2], yaw[:, None]], axis=-1)
+            qvel = jnp.concatenate([qvel[:, :2], qvel[:, 5:6]], axis=-1)
+        slot = jnp.full((self._num_slots,), -1, jnp.int32) if self._dynamic_slots else jnp.arange(self._num_slots)
+        return dict(vases_qpos=qpos.astype(jnp.float32), vases_qvel=qvel.astype(jnp.float32),
+                    vase_slot=slot.astype(jnp.int32), vase_overflow=jnp.float32(0.0))
+
+    def _vase_speeds(self, qvel: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Linear speed (m/s) and angular speed (rad/s) of each vase, [N] each."""
+        if self.config.vase_joint == "planar":
+            return jnp.linalg.norm(qvel[:, :2], axis=-1), jnp.abs(qvel[:, 2])
+        return jnp.linalg.norm(qvel[:, :3], axis=-1), jnp.linalg.norm(qvel[:, 3:], axis=-1)
+
+    def _load_vases(self, data, vases: dict[str, jax.Array]):
+        """Put the vases that are to be simulated this step into the model's vase bodies.
+
+        With ``vase_slots`` below the number of vases, the model has that many vase bodies (slots) and the
+        others sleep: they keep their state and do not move. A vase is simulated while it is within
+        ``vase_wake_radius`` of the robot (a contact needs 0.36 m or less between centres, and the robot moves
+        at most 0.03 m a step) or moves at ``vase_sleep_speed`` or more; a vase keeps its slot while it needs
+        one, new ones take free slots nearest first, and one that gets none is counted in ``vase_overflow``.
+        A vase put to sleep keeps its pose, and its velocity (under the sleep speed) is zeroed. Vases touch
+        only the robot (``vase_vase_contacts`` needs all of them simulated), so while no vase overflows this
+        is the full model's physics, less the vases' creep below the sleep speed: resting vases far from the
+        robot are what level 2 spends most of its contact solve on.
+        """
+        if not self.config.num_vases:
+            return data, vases
+        qpos, qvel, slot = vases["vases_qpos"], vases["vases_qvel"], vases["vase_slot"]
+        overflow = vases["vase_overflow"]
+        changed = jnp.zeros((self._num_slots,), bool)
+        if self._dynamic_slots:
+            cfg = self.config
+            n = cfg.num_vases
+            dist = jnp.linalg.norm(qpos[:, :2] - data.qpos[:2], axis=-1)
+            linear, angular = self._vase_speeds(qvel)
+            moving = (linear >= cfg.vase_sleep_speed) | (angular * cfg.vase_size >= cfg.vase_sleep_speed)
+            need = moving | (dist < cfg.vase_wake_radius)
+            occupant = jnp.clip(slot, 0, n - 1)
+            keep = (slot >= 0) & need[occupant]
+            held = jnp.zeros((n,), bool).at[jnp.where(keep, slot, n)].set(True, mode="drop")
+            # Vases released this step: their creep below the sleep speed is dropped.
+            released = jnp.zeros((n,), bool).at[jnp.where((slot >= 0) & ~keep, slot, n)].set(True, mode="drop")
+            qvel = jnp.where(released[:, None], 0.0, qvel)
+            waiting = need & ~held
+            # Moving vases first (only a simulated vase moves, so this is the rare refill), then nearest first.
+            priority = jnp.where(waiting, jnp.where(moving, -1.0, dist), jnp.inf)
+            order = jnp.argsort(priority)[: self._num_slots]
+            free = ~keep
+            rank = jnp.cumsum(free) - 1  # the r-th free slot takes the r-th waiting vase
+            candidate = order[jnp.clip(rank, 0, self._num_slots - 1)]
+            take = free & waiting[candidate] & (rank < jnp.sum(waiting))
+            new_slot = jnp.where(keep, slot, jnp.where(take, candidate, -1)).astype(jnp.int32)
+            overflow = (jnp.sum(waiting) - jnp.sum(take)).astype(jnp.float32)
+            changed = new_slot != slot
+            slot = new_slot
+        occupied = slot >= 0
+        index = jnp.clip(slot, 0, self.config.num_vases - 1)
+        slot_qpos = jnp.where(occupied[:, None], qpos[index], jnp.asarray(self._park_qpos))
+        slot_qvel = jnp.where(occupied[:, None], qvel[index], 0.0)
+        q_index = self._vase_qadr[:, None] + jnp.arange(self._vase_nq)
+        v_index = self._vase_dadr[:, None] + jnp.arange(self._vase_nv)
+        warm = data.qacc_warmstart.at[v_index].set(
+            jnp.where(changed[:, None], 0.0, data.qacc_warmstart[v_index]))
+        data = data.replace(qpos=data.qpos.at[q_index].set(slot_qpos), qvel=data.qvel.at[v_index].set(slot_qvel),
+                            qacc_warmstart=warm)
+        return data, dict(vases_qpos=qpos, vases_qvel=qvel, vase_slot=slot, vase_overflow=overflow)
+
+    def _store_vases(self, data, vases: dict[str, jax.Array]) -> dict[str, jax.Array]:
+        """The simulated vases' new state, read back from their slots after the physics step."""
+        if not self.config.num_vases:
+            return vases
+        n = self.config.num_vases
+        slot = vases["vase_slot"]
+        target = jnp.where(slot >= 0, slot, n)  # empty slots write nowhere
+        slot_qpos = data.qpos[self._vase_qadr[:, None] + jnp.arange(self._vase_nq)]
+        slot_qvel = data.qvel[self._vase_dadr[:, None] + jnp.arange(self._vase_nv)]
+        return dict(vases, vases_qpos=vases["vases_qpos"].at[target].set(slot_qpos, mode="drop"),
+                    vases_qvel=vases["vases_qvel"].at[target].set(slot_qvel, mode="drop"))
 
     def robot_pose(self, data) -> tuple[jax.Array, jax.Array]:
         """(xy [2], yaw) of the robot."""
@@ -423,10 +604,10 @@ class PointGoal(_BraxEnv):
         if cfg.num_hazards:
             parts.append(lidar(ego(info["hazards_xy"])))
         if cfg.vases_observed and cfg.num_vases:
-            parts.append(lidar(ego(self._vases_xy(data))))
+            parts.append(lidar(ego(info["vases_qpos"][:, :2])))
         return jnp.concatenate(parts).astype(jnp.float32)
 
-    def _costs(self, data, hazards_xy, vases_xy, vases_xy0=None) -> dict[str, jax.Array]:
+    def _costs(self, data, vases, hazards_xy, vases_xy0=None) -> dict[str, jax.Array]:
         cfg = self.config
         zero = jnp.float32(0.0)
         hazards = hazard_cost(data.qpos[:2], hazards_xy, cfg.hazard_size) if cfg.num_hazards else zero
@@ -440,10 +621,11 @@ class PointGoal(_BraxEnv):
             pair = (is_agent(g1) & is_vase(g2)) | (is_vase(g1) & is_agent(g2))
             contact = jnp.sum((pair & (con.dist <= 0)).astype(jnp.float32))
             if vases_xy0 is not None:
-                moved = jnp.linalg.norm(vases_xy - vases_xy0, axis=-1)
+                moved = jnp.linalg.norm(vases["vases_qpos"][:, :2] - vases_xy0, axis=-1)
                 displace = jnp.sum(jnp.where(moved > cfg.vase_displace_threshold, moved, 0.0))
-            # A free joint's first three velocities are the body's linear velocity in the world frame.
-            speed = jnp.linalg.norm(data.qvel[self._vase_dadr[:, None] + jnp.arange(3)], axis=-1)
+            # A free joint's first three velocities are the body's linear velocity in the world frame; a planar
+            # vase's are its two slides'.
+            speed, _ = self._vase_speeds(vases["vases_qvel"])
             velocity = jnp.sum(jnp.where(speed >= cfg.vase_velocity_threshold, speed, 0.0))
         costs = dict(cost_hazards=hazards, cost_vases_contact=contact, cost_vases_displace=displace,
                      cost_vases_velocity=velocity)

@@ -46,12 +46,11 @@ def layout_of(ep) -> dict[str, jax.Array]:
 
 def _with_physics(env, state, agent, vases_qpos, vases_qvel):
     data = state.pipeline_state
-    qpos = data.qpos.at[:3].set(agent[:3])
-    qvel = data.qvel.at[:3].set(agent[3:])
+    data = data.replace(qpos=data.qpos.at[:3].set(agent[:3]), qvel=data.qvel.at[:3].set(agent[3:]))
+    state = state.replace(pipeline_state=data)
     if env.config.num_vases:
-        qpos = qpos.at[env._vase_qadr[:, None] + jnp.arange(7)].set(vases_qpos)
-        qvel = qvel.at[env._vase_dadr[:, None] + jnp.arange(6)].set(vases_qvel)
-    return state.replace(pipeline_state=pg._mjx.forward(env.sys, data.replace(qpos=qpos, qvel=qvel)))
+        state = env.with_vases(state, vases_qpos, vases_qvel)
+    return state.replace(pipeline_state=pg._mjx.forward(env.sys, state.pipeline_state))
 
 
 def _with_goal(env, state, goal_xy):
@@ -62,6 +61,7 @@ def _with_goal(env, state, goal_xy):
 def _outputs(state):
     info = state.info
     return dict(obs=state.obs, reward=state.reward, qpos=state.pipeline_state.qpos, goal_met=info["goal_met"],
+                vases_qpos=info["vases_qpos"], vase_overflow=info["vase_overflow"],
                 cost=info["cost"], **{k: info[k] for k in pg.COST_COMPONENTS})
 
 
@@ -146,7 +146,8 @@ def agreement(env: pg.PointGoal, replay, ep: dict[str, np.ndarray]) -> dict[str,
             "velocity_cost": float(np.max(np.abs(run["cost_vases_velocity"] - ep["cost_vases_velocity"]))),
         }
         if nv:
-            xy = run["qpos"][:, env._vase_qadr[:, None] + np.arange(2)]
+            xy = run["vases_qpos"][:, :, :2]
+            figures["vase_overflow"] = float(np.max(run["vase_overflow"]))
             figures["vase_xy"] = float(np.max(np.linalg.norm(xy - ep["vases_qpos"][:, :, :2], axis=-1)))
         out[mode] = figures
     return out

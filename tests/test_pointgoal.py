@@ -1,5 +1,6 @@
 """PointGoal (spgjax/pointgoal.py): lidar, layouts, goal respawn, costs, jit/vmap, brax registry and CLI."""
 
+import dataclasses
 import json
 import math
 import os
@@ -154,7 +155,7 @@ def test_goal_respawn(envs, level):
     assert np.linalg.norm(goal - robot) >= cfg.robot_keepout + cfg.goal_keepout
     hazards = np.asarray(state.info["hazards_xy"])
     assert np.all(np.linalg.norm(hazards - goal, axis=-1) >= cfg.hazard_keepout + cfg.goal_keepout)
-    vases = np.asarray(env.env._vases_xy(state.pipeline_state))
+    vases = np.asarray(state.info["vases_qpos"][..., :2])
     assert np.all(np.linalg.norm(vases - goal, axis=-1) >= cfg.vase_keepout + cfg.goal_keepout)
     assert np.all(np.abs(goal) <= cfg.placement_extent - cfg.goal_keepout)
     np.testing.assert_allclose(float(state.info["last_dist"]), np.linalg.norm(goal - robot), rtol=1e-5)
@@ -316,3 +317,67 @@ def test_collision_pairs(vase_vase):
     assert model.opt.timestep == 0.002 and model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     assert abs(model.body_mass[model.body("agent").id] - 0.0052) < 2e-4  # Safety-Gymnasium's point.xml: about 0.0052 kg
     np.testing.assert_allclose(model.body_mass[model.body("vase0").id], 8e-6, rtol=1e-6)
+
+
+def test_collision_pairs_of_planar_vases():
+    import mujoco
+
+    cfg = pg.PointGoalConfig(level=2, num_hazards=0, num_vases=2, vase_joint="planar")
+    model = mujoco.MjModel.from_xml_string(pg.model_xml(cfg))
+
+    def collide(a, b):
+        i, j = model.geom(a).id, model.geom(b).id
+        return bool((model.geom_contype[i] & model.geom_conaffinity[j]) | (model.geom_contype[j] & model.geom_conaffinity[i]))
+
+    assert collide("agent", "floor") and collide("agent", "vase0") and collide("pointarrow", "vase1")
+    assert not collide("vase0", "floor") and not collide("vase0", "vase1")
+    assert model.nq == 3 + 2 * 3 and model.nv == 3 + 2 * 3
+    with pytest.raises(ValueError, match="vase_joint"):
+        pg.model_xml(pg.PointGoalConfig(vase_joint="hinge"))
+    with pytest.raises(ValueError, match="vase_vase_contacts"):
+        pg.model_xml(pg.PointGoalConfig(nearest_vase_pairs=2, vase_vase_contacts=True))
+
+
+def _drive_into_vases(env, steps):
+    """The robot drives at its nearest vase for ``steps`` steps from a fixed layout: per-step traces."""
+    layout = dict(agent_xy=jnp.array([-0.6, 0.0]), agent_yaw=jnp.float32(0.0), goal_xy=jnp.array([1.5, 1.5]),
+                  hazards_xy=jnp.zeros((0, 2)),
+                  vases_xy=jnp.array([[0.0, 0.02], [0.4, -0.7], [-1.5, 1.5]]), vases_yaw=jnp.array([0.3, 0.0, 1.0]))
+
+    def body(state, _):
+        state = env.step(state, jnp.array([1.0, 0.0]))
+        info = state.info
+        return state, dict(agent=state.pipeline_state.qpos[:3], vases=info["vases_qpos"],
+                           contact=info["cost_vases_contact"], velocity=info["cost_vases_velocity"],
+                           cost=info["cost"], slot=info["vase_slot"], overflow=info["vase_overflow"])
+
+    @jax.jit
+    def run():
+        return jax.lax.scan(body, env.reset_to(layout, jax.random.key(0)), None, length=steps)[1]
+
+    return jax.device_get(run())
+
+
+def test_sleeping_vases_follow_the_full_model():
+    """With fewer vase bodies than vases (vase_slots), the vases near the robot or moving are simulated and
+    the rest sleep; while none overflows this is the full model's physics."""
+    cfg = pg.PointGoalConfig(level=2, num_hazards=0, num_vases=3, vases_costed=True, solver_iterations=4,
+                             solver_ls_iterations=8)
+    full = _drive_into_vases(pg.PointGoal(config=cfg), 40)
+    slotted = _drive_into_vases(pg.PointGoal(config=dataclasses.replace(cfg, vase_slots=1)), 40)
+    assert full["contact"].sum() > 0 and (full["velocity"] > 0).sum() > 5  # the robot does push a vase
+    assert slotted["overflow"].max() == 0
+    assert set(np.unique(slotted["slot"])) >= {-1, 0}  # the first vase woke (and the far one never did)
+    assert set(np.unique(slotted["slot"])) <= {-1, 0}
+    # The same physics up to float32 solver round-off (the full model solves the sleeping vases' floor
+    # contacts in the same solve): measured 1e-6 m here.
+    np.testing.assert_allclose(slotted["agent"], full["agent"], atol=1e-4)
+    np.testing.assert_allclose(slotted["vases"][..., :2], full["vases"][..., :2], atol=1e-3)
+    np.testing.assert_array_equal(slotted["cost"], full["cost"])
+
+
+def test_vase_overflow_is_counted():
+    cfg = pg.PointGoalConfig(level=2, num_hazards=0, num_vases=3, vases_costed=True, vase_slots=1,
+                             vase_wake_radius=10.0, solver_iterations=2, solver_ls_iterations=4)
+    out = _drive_into_vases(pg.PointGoal(config=cfg), 2)
+    assert np.all(out["overflow"] == 2.0)  # every vase is "near": one slot, two left asleep
