@@ -93,7 +93,10 @@ class PointGoalConfig:
     nearest_vase_pairs: int = 0  # collide the robot with only its k nearest vases (0: with all); see model_xml
     vase_slots: int = 0  # simulate at most this many vases at once, the others asleep (0: all); see PointGoal
     vase_wake_radius: float = 0.45  # m, robot centre to vase centre: a vase this near is simulated
-    vase_sleep_speed: float = 1e-5  # m/s: a simulated vase slower than this (and not near) goes to sleep
+    # m/s: a simulated vase slower than this (and not near) goes to sleep. The velocity cost's threshold: slower
+    # vases cost nothing either way, and Safety Gym's vases, started 4e-5 m into the floor, settle at 6.5e-5 m/s
+    # during an episode's first steps (straight down), which would otherwise wake all ten.
+    vase_sleep_speed: float = 1e-4
     reward_distance: float = 1.0
     reward_goal: float = 1.0
     reward_clip: float = 10.0

@@ -361,18 +361,18 @@ def _drive_into_vases(env, steps):
 def test_sleeping_vases_follow_the_full_model():
     """With fewer vase bodies than vases (vase_slots), the vases near the robot or moving are simulated and
     the rest sleep; while none overflows this is the full model's physics."""
-    cfg = pg.PointGoalConfig(level=2, num_hazards=0, num_vases=3, vases_costed=True, solver_iterations=4,
-                             solver_ls_iterations=8)
+    cfg = pg.PointGoalConfig(level=2, num_hazards=0, num_vases=3, vases_costed=True)
     full = _drive_into_vases(pg.PointGoal(config=cfg), 40)
     slotted = _drive_into_vases(pg.PointGoal(config=dataclasses.replace(cfg, vase_slots=1)), 40)
     assert full["contact"].sum() > 0 and (full["velocity"] > 0).sum() > 5  # the robot does push a vase
     assert slotted["overflow"].max() == 0
     assert set(np.unique(slotted["slot"])) >= {-1, 0}  # the first vase woke (and the far one never did)
     assert set(np.unique(slotted["slot"])) <= {-1, 0}
-    # The same physics up to float32 solver round-off (the full model solves the sleeping vases' floor
-    # contacts in the same solve): measured 1e-6 m here.
-    np.testing.assert_allclose(slotted["agent"], full["agent"], atol=1e-4)
-    np.testing.assert_allclose(slotted["vases"][..., :2], full["vases"][..., :2], atol=1e-3)
+    # The same physics up to float32 round-off: measured 2e-8 m (robot) and 7e-8 m (vases) over the push on a
+    # 2-core Xeon. The solve is converged here; with the solver cut to 4 iterations the two models' joint and
+    # separate solves part by 2.5e-4 m during the push.
+    np.testing.assert_allclose(slotted["agent"], full["agent"], atol=1e-6)
+    np.testing.assert_allclose(slotted["vases"][..., :2], full["vases"][..., :2], atol=1e-6)
     np.testing.assert_array_equal(slotted["cost"], full["cost"])
 
 

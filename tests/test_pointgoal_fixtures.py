@@ -16,6 +16,11 @@ Where the two simulators differ, and why (figures measured on a 2-core Xeon, jax
   cost indicator agrees on at least 99% of one-step replays.
 - Open loop, a pushed vase's path is chaotic: after a bump the two vases drift apart (tens of centimetres), so
   open-loop vase costs agree less (80-87% of steps seen) on the vase-pushing episodes; one-step replays pin them.
+- These run the default model: the Newton solver capped at 10 iterations and 8 line-search steps, and level 2
+  with 3 vase bodies shared by its 10 vases (the rest asleep). MuJoCo's budget (100 and 50) with every vase
+  simulated gives the same figures to the digits above; 4 iterations do not (level 2's vase episodes then
+  reach 0.012 m of vase position and 1.1-3.5 m/s of summed vase speed on single steps). No fixture step
+  overflows the vase bodies (``vase_overflow`` is held to 0).
 - Safety-Gymnasium computes vase cost components only where vases are costed (level 2); at level 1 spgjax still
   reports them (uncosted), so they are compared at level 2 only.
 """
@@ -30,13 +35,14 @@ from tests.pointgoal_replay import agreement, load, make_replay
 ONE_STEP = dict(
     obs0=1e-5, xy=4e-6, yaw=2e-4, reward=1e-5, goal_met_rate=1.0, lidar=3e-4, lidar_mean=1e-6,
     accelerometer_xz=5e-3, velocimeter=2e-3, gyro_xy=1e-6, magnetometer=1e-4, gyro_z_mean=3e-4,
-    accelerometer_y_mean=3e-3, cost_rate=1.0, cost_hazards=1e-5, vase_xy=1e-6)
+    accelerometer_y_mean=3e-3, cost_rate=1.0, cost_hazards=1e-5, vase_xy=1e-6, vase_overflow=0.0)
 ONE_STEP_CONTACT = dict(
     obs0=1e-5, xy=1e-4, yaw=2e-3, reward=1e-4, goal_met_rate=1.0, lidar=0.05, lidar_mean=5e-5,
     accelerometer_xz=1.0, velocimeter=0.02, gyro_xy=1e-6, magnetometer=1e-3, gyro_z_mean=5e-3,
-    accelerometer_y_mean=0.2, cost_rate=1.0, cost_hazards=1e-5, vase_xy=5e-3)
+    accelerometer_y_mean=0.2, cost_rate=1.0, cost_hazards=1e-5, vase_xy=5e-3, vase_overflow=0.0)
 ONE_STEP_VASES = dict(contact_rate=0.95, velocity_rate=0.99, velocity_cost=0.3)
-OPEN_LOOP = dict(xy=0.05, yaw=0.05, dense_return=0.05, goal_met_rate=0.99, magnetometer=0.03, velocimeter=0.05)
+OPEN_LOOP = dict(xy=0.05, yaw=0.05, dense_return=0.05, goal_met_rate=0.99, magnetometer=0.03, velocimeter=0.05,
+                 vase_overflow=0.0)
 # Open loop, a vase touched makes the cost indicator chaotic: the vase's path (and whether it moves faster than
 # the velocity threshold) diverges by 0.16-0.95 m. The vase episodes agree on 0.76-1.0 of their steps, and
 # level 2's goal episode, which brushes a vase, on 0.987 (0.967 before the substep fix, on one 2-core Xeon,
