@@ -272,7 +272,9 @@ def main() -> None:
             "actions; 10 MJX substeps, lidars, costs, goal respawns and fresh-layout resets included), one jitted "
             "lax.scan per call, compilation apart. `cost rate` is the fraction of steps with cost 1 under random "
             "actions. Reference: Safety-Gymnasium 1.0.0 itself on one CPU core "
-            "(`benchmarks/safety_gymnasium_speed.py`, random actions).", ""]
+            "(`benchmarks/safety_gymnasium_speed.py`, random actions). The tables without a model column "
+            "(2026-12-14) time the model before issue 16: MuJoCo's solver budget, every vase simulated, and the "
+            "substep order that integrated each step's first substep with the previous action.", ""]
     for data in _load("*pointgoal_envs*.json"):
         out += [_meta_line(data), "", "| level | num_envs | steps/s | compile s | cost rate |", "|---|---|---|---|---|"]
         for r in data["results"]:
