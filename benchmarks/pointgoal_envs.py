@@ -77,7 +77,7 @@ def main() -> None:
     parser.add_argument("--vase-vase-contacts", action="store_true", help="also time level 2 with vase-vase contacts")
     parser.add_argument("--model", action="append", default=None, metavar="NAME=JSON",
                         help="a PointGoalConfig variant to time, as a name and JSON overrides, e.g. "
-                             "'faithful={\"fast\": false}' (repeatable; default: the level's defaults)")
+                             "'it4={\"solver_iterations\": 4}' (repeatable; default: the level's defaults)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     meta = run_meta()
@@ -90,7 +90,10 @@ def main() -> None:
         models = []
         for spec in args.model:
             name, _, overrides = spec.partition("=")
-            models.append((name, json.loads(overrides) if overrides else {}))
+            try:
+                models.append((name, json.loads(overrides) if overrides else {}))
+            except json.JSONDecodeError as e:
+                parser.error(f"--model {spec!r}: the part after '=' is not JSON ({e})")
     runs = [(name, level, n, dict(overrides)) for name, overrides in models for level in args.levels
             for n in args.num_envs]
     if args.vase_vase_contacts:

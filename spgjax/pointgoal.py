@@ -400,8 +400,11 @@ class PointGoal(_BraxEnv):
         # Per-vase coordinates: a free joint's 7 / 6, or a planar vase's x, y, yaw / vx, vy, wz.
         self._vase_nq, self._vase_nv = (3, 3) if cfg.vase_joint == "planar" else (7, 6)
         self._vase_geoms = np.array([self.mj_model.geom(f"vase{i}").id for i in range(slots)], np.int32)
-        self._vase_qadr = np.array([self.mj_model.joint(f"vase{i}").qposadr[0] for i in range(slots)], np.int32)
-        self._vase_dadr = np.array([self.mj_model.joint(f"vase{i}").dofadr[0] for i in range(slots)], np.int32)
+        # Each slot's entries of qpos and qvel, [slots, 7 or 3].
+        qadr = np.array([self.mj_model.joint(f"vase{i}").qposadr[0] for i in range(slots)], np.int32)
+        dadr = np.array([self.mj_model.joint(f"vase{i}").dofadr[0] for i in range(slots)], np.int32)
+        self._slot_qpos_index = qadr[:, None] + np.arange(self._vase_nq)
+        self._slot_qvel_index = dadr[:, None] + np.arange(self._vase_nv)
         # Where an empty slot's body waits: far away and in the air, so it touches nothing (it falls a little in
         # each step and is put back before the next).
         park = np.zeros((slots, self._vase_nq), np.float32)
@@ -457,7 +460,10 @@ class PointGoal(_BraxEnv):
         respawn_key, next_key = jax.random.split(state.info["rng"])
         action = jnp.clip(action, -1.0, 1.0)
         info = dict(state.info)
-        data, vases = self._load_vases(state.pipeline_state, {k: info[k] for k in VASE_STATE})
+        data = state.pipeline_state
+        vases = {k: info[k] for k in VASE_STATE}
+        if self._dynamic_slots:  # with a body per vase, the bodies already hold the vases' state
+            data, vases = self._load_vases(data, vases)
         data = self.physics_step(data, action)
         vases = self._store_vases(data, vases)
         info.update(vases)
@@ -538,7 +544,6 @@ class PointGoal(_BraxEnv):
             return data, vases
         qpos, qvel, slot = vases["vases_qpos"], vases["vases_qvel"], vases["vase_slot"]
         overflow = vases["vase_overflow"]
-        changed = jnp.zeros((self._num_slots,), bool)
         if self._dynamic_slots:
             cfg = self.config
             n = cfg.num_vases
@@ -562,18 +567,18 @@ class PointGoal(_BraxEnv):
             take = free & waiting[candidate] & (rank < jnp.sum(waiting))
             new_slot = jnp.where(keep, slot, jnp.where(take, candidate, -1)).astype(jnp.int32)
             overflow = (jnp.sum(waiting) - jnp.sum(take)).astype(jnp.float32)
-            changed = new_slot != slot
+            # A slot that changed vase starts its solve cold.
+            v_index = self._slot_qvel_index
+            changed = (new_slot != slot)[:, None]
+            data = data.replace(qacc_warmstart=data.qacc_warmstart.at[v_index].set(
+                jnp.where(changed, 0.0, data.qacc_warmstart[v_index])))
             slot = new_slot
         occupied = slot >= 0
         index = jnp.clip(slot, 0, self.config.num_vases - 1)
         slot_qpos = jnp.where(occupied[:, None], qpos[index], jnp.asarray(self._park_qpos))
         slot_qvel = jnp.where(occupied[:, None], qvel[index], 0.0)
-        q_index = self._vase_qadr[:, None] + jnp.arange(self._vase_nq)
-        v_index = self._vase_dadr[:, None] + jnp.arange(self._vase_nv)
-        warm = data.qacc_warmstart.at[v_index].set(
-            jnp.where(changed[:, None], 0.0, data.qacc_warmstart[v_index]))
-        data = data.replace(qpos=data.qpos.at[q_index].set(slot_qpos), qvel=data.qvel.at[v_index].set(slot_qvel),
-                            qacc_warmstart=warm)
+        data = data.replace(qpos=data.qpos.at[self._slot_qpos_index].set(slot_qpos),
+                            qvel=data.qvel.at[self._slot_qvel_index].set(slot_qvel))
         return data, dict(vases_qpos=qpos, vases_qvel=qvel, vase_slot=slot, vase_overflow=overflow)
 
     def _store_vases(self, data, vases: dict[str, jax.Array]) -> dict[str, jax.Array]:
@@ -583,8 +588,8 @@ class PointGoal(_BraxEnv):
         n = self.config.num_vases
         slot = vases["vase_slot"]
         target = jnp.where(slot >= 0, slot, n)  # empty slots write nowhere
-        slot_qpos = data.qpos[self._vase_qadr[:, None] + jnp.arange(self._vase_nq)]
-        slot_qvel = data.qvel[self._vase_dadr[:, None] + jnp.arange(self._vase_nv)]
+        slot_qpos = data.qpos[self._slot_qpos_index]
+        slot_qvel = data.qvel[self._slot_qvel_index]
         return dict(vases, vases_qpos=vases["vases_qpos"].at[target].set(slot_qpos, mode="drop"),
                     vases_qvel=vases["vases_qvel"].at[target].set(slot_qvel, mode="drop"))
 
