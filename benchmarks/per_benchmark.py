@@ -1,6 +1,6 @@
 """Prioritised replay cost: one sample (batch 256) plus one priority update, against buffer size.
 
-spgjax's sum tree (spgjax/per.py) beside Flashbax's prioritised flat buffer (a benchmark-only dependency:
+spgjax's sum tree (spgjax/replay/prioritised.py) beside Flashbax's prioritised flat buffer (a benchmark-only dependency:
 `pip install flashbax`; skipped when it is missing), on halfcheetah-sized transitions (17 obs, 6 actions).
 Timed as training uses it: a jitted lax.scan of `--steps` sample + update steps carrying the buffer state
 (so updates can happen in place), median of `--repeats` synchronised calls after compilation, divided by
@@ -23,7 +23,7 @@ import jax  # noqa: E402
 from common import run_meta, write_results  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
-from spgjax.per import prioritised_replay  # noqa: E402
+from spgjax.replay.prioritised import prioritised_replay  # noqa: E402
 from spgjax.replay import Transition  # noqa: E402
 
 OBS, ACT, BATCH, ADD = 17, 6, 256, 1000

@@ -1,6 +1,6 @@
 """Cost of one jitted gradient update (and of the SPG search alone) against M and the batch size.
 
-The update is spgjax's own (``agents.make_update``), with the thesis' networks per algorithm
+The update is spgjax's own (``spgjax.agents.offpolicy.make_update``), with the thesis' networks per algorithm
 (``config.ALGO_DEFAULTS``: DDPG and SPG 400-300, TD3, SPG+TD3 and SPGR+TD3 256-256 with twin critics) on
 halfcheetah-sized inputs. Each timed call is one jitted ``lax.scan`` of ``--updates-per-call`` updates on a
 fixed batch (replay sampling apart), the agent state donated; the figure is the median call time over
@@ -12,7 +12,7 @@ whose speed drifts slows all of them alike (the CPU figures are measured so).
 Variants: ddpg, td3, spg-sequential (XLA's rolled loop, ``--no-search-unroll``) and spg-sequential-unrolled
 (its rounds unrolled, spgjax's default since the first H100 run), spg-parallel, spg-chunked (K = 2), spg-td3,
 spgr-td3 (sequential search, rolled), and search-{sequential,sequential-unrolled,parallel,chunked}:
-``agents.batched_search`` with SPG's critic, nothing else.
+``spgjax.agents.offpolicy.batched_search`` with SPG's critic, nothing else.
 
     python benchmarks/update_step.py --quick --interleave --out benchmarks/results/cpu_update_step.json  # CPU
     python benchmarks/update_step.py --out $OUT/gpu_update_step.json                                    # GPU
@@ -35,11 +35,11 @@ from common import run_meta, write_results  # noqa: E402
 from render_results import update_ratios  # noqa: E402
 
 from spgjax import resolve  # noqa: E402
-from spgjax.agents import batched_search, init_agent, make_spec, make_update  # noqa: E402
+from spgjax.agents.offpolicy import batched_search, init_agent, make_spec, make_update  # noqa: E402
 from spgjax.networks import make_networks  # noqa: E402
 from spgjax.replay import Transition  # noqa: E402
 from spgjax.search import search_rounds  # noqa: E402
-from spgjax.train import hparams_to_arrays  # noqa: E402
+from spgjax.training.offpolicy import hparams_to_arrays  # noqa: E402
 
 OBS_SIZE, ACTION_SIZE = 18, 6  # brax halfcheetah
 # name -> (algo, search mode, unrolled search rounds, the search alone)

@@ -38,7 +38,7 @@ def load_run_actor(run_dir: str, run_seed: int | None):
 
     from spgjax.checkpoint import Checkpointer
     from spgjax.config import from_dict
-    from spgjax.train import make_train
+    from spgjax.training.offpolicy import make_train
 
     try:
         with open(os.path.join(run_dir, "config.json")) as f:
@@ -179,7 +179,7 @@ def main(argv=None) -> int:
 
     import jax
 
-    from spgjax.pointgoal import PointGoal
+    from spgjax.envs.pointgoal import PointGoal
 
     env_name, policy, label = args.env, args.policy, f"policy {args.policy}"
     if args.run is not None:

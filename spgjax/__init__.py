@@ -14,7 +14,8 @@ from spgjax.config import ConfigError, HParams, TrainConfig, resolve
 __all__ = ["ConfigError", "HParams", "TrainConfig", "TrainState", "Trainer", "make_train", "resolve"]
 __version__ = "0.1.0"
 
-_LAZY = {"make_train": "spgjax.train", "TrainState": "spgjax.train", "Trainer": "spgjax.train"}
+_LAZY = {"make_train": "spgjax.training.offpolicy", "TrainState": "spgjax.training.offpolicy",
+         "Trainer": "spgjax.training.offpolicy"}
 
 
 def __getattr__(name: str) -> Any:

@@ -1,4 +1,4 @@
-"""Silencing what brax and MuJoCo print while they load, kept apart so that envs.py and pointgoal.py can both use
+"""Silencing what brax and MuJoCo print while they load, kept apart so that envs/vec.py and envs/pointgoal.py can both use
 it without importing each other."""
 
 from __future__ import annotations

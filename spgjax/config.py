@@ -22,7 +22,7 @@ BRAX_ENVS: tuple[str, ...] = (
     "halfcheetah", "hopper", "walker2d", "ant", "humanoid", "reacher", "swimmer", "inverted_pendulum",
     "inverted_double_pendulum", "pusher", "humanoidstandup",
 )
-# spgjax's own constrained tasks (spgjax/pointgoal.py), registered with brax when spgjax is imported.
+# spgjax's own constrained tasks (spgjax/envs/pointgoal.py), registered with brax when spgjax is imported.
 POINTGOAL_ENVS: tuple[str, ...] = ("pointgoal0", "pointgoal1", "pointgoal2")
 ENVS: tuple[str, ...] = BRAX_ENVS + POINTGOAL_ENVS
 # brax implements swimmer (fluid drag) on the generalized pipeline only.

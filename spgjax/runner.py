@@ -67,7 +67,7 @@ def _fail(message: str) -> NoReturn:
 
 
 def replay_bytes(config: TrainConfig, obs_size: int, action_size: int) -> int:
-    from spgjax.per import _tree_size
+    from spgjax.replay.prioritised import _tree_size
 
     per_transition = 4 * (2 * obs_size + action_size + 2)
     tree = 4 * 2 * _tree_size(config.replay_capacity) if config.per else 0  # float32 levels: about 2P
@@ -318,7 +318,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
 
     from spgjax.checkpoint import Checkpointer
     from spgjax.sharding import gather, put_seeds, seed_device_count, seed_mesh, sweep_functions
-    from spgjax.train import check_seeds_in_step, make_train
+    from spgjax.training.offpolicy import check_seeds_in_step, make_train
     from spgjax.versions import drift_message
 
     num_devices = seed_device_count(config.seeds, devices, len(jax.devices()))
@@ -494,7 +494,7 @@ def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hpa
     else:
         state = checkpointer.restore(template, step)
     if changed_hparams:
-        from spgjax.train import with_hparams
+        from spgjax.training.offpolicy import with_hparams
 
         state = with_hparams(state, changed_hparams)
     return state

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spgjax import pointgoal as pg
+from spgjax.envs import pointgoal as pg
 
 FIXTURES = os.path.join(os.path.dirname(__file__), "fixtures", "pointgoal")
 

@@ -94,9 +94,9 @@ def test_negative_schedule_lengths_are_rejected():
 
 
 def test_make_train_fills_a_hand_built_per_schedule(monkeypatch):
-    import spgjax.train as train
+    import spgjax.training.offpolicy as train
     from spgjax.envs import VecEnv
-    from spgjax.probes import ConstantReward
+    from spgjax.envs.probes import ConstantReward
 
     seen = {}
     real = train.prioritised_replay

@@ -5,7 +5,7 @@ import pytest
 
 from spgjax.config import BRAX_ENVS, ConfigError
 from spgjax.envs import VecEnv, make_env
-from spgjax.probes import Countdown, Endless
+from spgjax.envs.probes import Countdown, Endless
 
 
 def _run(env, steps, num_envs=2):

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spgjax.per import _set_leaves, prioritised_replay
+from spgjax.replay.prioritised import _set_leaves, prioritised_replay
 from spgjax.replay import Transition
 
 

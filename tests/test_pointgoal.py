@@ -1,4 +1,4 @@
-"""PointGoal (spgjax/pointgoal.py): lidar, layouts, goal respawn, costs, jit/vmap, brax registry and CLI."""
+"""PointGoal (spgjax/envs/pointgoal.py): lidar, layouts, goal respawn, costs, jit/vmap, brax registry and CLI."""
 
 import dataclasses
 import json
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import spgjax.envs  # noqa: F401 - registers the PointGoal envs with brax
-from spgjax import pointgoal as pg
+from spgjax.envs import pointgoal as pg
 from spgjax.checkpoint import Checkpointer
 from spgjax.config import POINTGOAL_ENVS
 from spgjax.envs import make_env

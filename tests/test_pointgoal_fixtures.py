@@ -27,7 +27,7 @@ Where the two simulators differ, and why (figures measured on a 2-core Xeon, jax
 
 import pytest
 
-from spgjax import pointgoal as pg
+from spgjax.envs import pointgoal as pg
 from tests.pointgoal_replay import agreement, load, make_replay
 
 # Maximum errors (or minimum agreement rates) over every step of an episode: about 5-10x the largest measured

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from helpers import probe_config
-from spgjax.agents import spg_actor_loss
+from spgjax.agents.offpolicy import spg_actor_loss
 from spgjax.networks import make_networks
 from spgjax.replay import Transition
 from spgjax.search import linear_schedule, search_rounds, spg_search

@@ -166,7 +166,7 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
     """One gradient update: critic regression every call, actor and targets every ``policy_delay``-th.
 
     ``seed_axis``: the name of an enclosing vmap over seeds, so that the delay stays a real branch. The seeds
-    must then be at the same update count (``train.check_seeds_in_step``): the branch is taken or skipped for
+    must then be at the same update count (``spgjax.training.offpolicy.check_seeds_in_step``): the branch is taken or skipped for
     all of them together.
     """
     optimizer = make_optimizer()
@@ -225,7 +225,7 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
         else:
             # Under a named seed axis the branch runs for every seed when any is due. That is exact because all
             # seeds of a sweep share num_updates (it starts at 0 and grows with env_steps, the same in every
-            # seed); train.check_seeds_in_step asserts it wherever a state enters a sweep. A per-seed select
+            # seed); training.offpolicy.check_seeds_in_step asserts it wherever a state enters a sweep. A per-seed select
             # instead would add a kernel per parameter leaf to every update (30 more of 441 for 8 vmapped TD3
             # seeds in the CPU build's HLO), a real cost where the update is launch-bound (a GPU at batch 64).
             agent, (a_loss, improved) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)

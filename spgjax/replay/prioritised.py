@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.replay import ReplayBuffer, ReplayState, SampleInfo, Transition, empty_storage, ring_add
+from spgjax.replay.base import ReplayBuffer, ReplayState, SampleInfo, Transition, empty_storage, ring_add
 from spgjax.search import linear_schedule
 
 

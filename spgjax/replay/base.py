@@ -1,4 +1,4 @@
-"""Device-resident replay as pure functions.
+"""Device-resident replay as pure functions: the transition, the buffer interface, and what every buffer shares.
 
 A buffer is a ``ReplayBuffer`` of four pure functions over a ``ReplayState`` pytree, so it lives inside the
 jitted training chunk, is vmapped over seeds with everything else, and is checkpointed as part of the state:
@@ -68,29 +68,6 @@ def empty_storage(example: Transition, capacity: int) -> Transition:
     return jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example)
 
 
-def uniform_replay(capacity: int, batch_size: int) -> ReplayBuffer:
-    """A ring buffer with uniform sampling over the filled slots, O(batch) per sample."""
-
-    def init(example: Transition) -> ReplayState:
-        return ReplayState(data=empty_storage(example, capacity), insert_pos=jnp.int32(0), size=jnp.int32(0))
-
-    def add(state: ReplayState, batch: Transition) -> ReplayState:
-        return ring_add(state, batch, capacity)
-
-    def sample(state: ReplayState, key: jax.Array) -> tuple[Transition, SampleInfo]:
-        # Slots [0, size) are exactly the filled ones: writes start at slot 0 and go in order.
-        indices = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1), dtype=jnp.int32)
-        batch = jax.tree.map(lambda store: store[indices], state.data)
-        return batch, SampleInfo(indices=indices, weights=jnp.ones((batch_size,), jnp.float32))
-
-    def update(state: ReplayState, indices: jax.Array, td_errors: jax.Array) -> ReplayState:
-        del indices, td_errors  # uniform replay keeps no priorities
-        return state
-
-    return ReplayBuffer(init=init, add=add, sample=sample, update=update, capacity=capacity,
-                        batch_size=batch_size)
-
-
 def pad_capacity(state: ReplayState, capacity: int, shrink: bool = False) -> ReplayState:
     """``state`` with room for ``capacity`` transitions, for a run extended to more steps (its capacity is
     min(--buffer-size, --steps), so it grows with --steps). Arrays may carry leading (seed) axes; the
@@ -99,7 +76,7 @@ def pad_capacity(state: ReplayState, capacity: int, shrink: bool = False) -> Rep
     Exact: a buffer smaller than --buffer-size was sized to its run and never wrapped, so its slots [0, size)
     are the filled ones at the same places as in a run asked for the longer length from the start, the new
     slots are zeros, as that run's empty ones are, and the next write goes to slot ``size``. A prioritised buffer's sum tree grows by whole levels
-    over zero leaves, which leaves every sum as it was (``per.pad_tree``). ``shrink``: cut to ``capacity``
+    over zero leaves, which leaves every sum as it was (``prioritised.pad_tree``). ``shrink``: cut to ``capacity``
     instead (only to describe the saved shape of a checkpoint; the data is not used).
     """
     axis = state.data.reward.ndim - 1  # reward is [..., capacity]
@@ -117,7 +94,7 @@ def pad_capacity(state: ReplayState, capacity: int, shrink: bool = False) -> Rep
         # next write goes after the filled slots, as it does in the run asked for the longer length.
         state = state.replace(insert_pos=jnp.copy(state.size))  # a buffer of its own: the state is donated
     if hasattr(state, "tree"):
-        from spgjax.per import pad_tree
+        from spgjax.replay.prioritised import pad_tree
 
         state = state.replace(tree=pad_tree(state.tree, capacity, shrink))
     return state

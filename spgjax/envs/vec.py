@@ -88,7 +88,7 @@ class VecEnv:
         self.episode_length = int(episode_length)
         self.obs_size = int(env.observation_size)
         self.action_size = int(env.action_size)
-        # Constrained tasks put their per-step cost indicator in state.info["cost"] (spgjax/pointgoal.py).
+        # Constrained tasks put their per-step cost indicator in state.info["cost"] (spgjax/envs/pointgoal.py).
         info = jax.eval_shape(env.reset, jax.random.key(0)).info
         self.has_cost = "cost" in info
 
@@ -149,7 +149,7 @@ def make_env(name: str, backend: str = "auto", episode_length: int = 1000, **kwa
         raise ConfigError(f"unknown env {name!r}; valid: {', '.join(ENVS)}")
     backend = resolve_backend(name, backend)
     if name in POINTGOAL_ENVS:
-        from spgjax.pointgoal import PointGoal
+        from spgjax.envs.pointgoal import PointGoal
 
         return VecEnv(PointGoal(int(name[-1]), **kwargs), episode_length)
     brax = _quiet_import_brax()
@@ -160,13 +160,13 @@ def make_env(name: str, backend: str = "auto", episode_length: int = 1000, **kwa
 
 
 def register_pointgoal() -> None:
-    """Register pointgoal0/1/2 with brax's registry as factories that build (and import) spgjax.pointgoal only
+    """Register pointgoal0/1/2 with brax's registry as factories that build (and import) spgjax.envs.pointgoal only
     when an env is made, so importing this module adds no PointGoal code to brax's own imports."""
     brax = _quiet_import_brax()
 
     def factory(level: int):
         def make(**kwargs):
-            from spgjax.pointgoal import PointGoal
+            from spgjax.envs.pointgoal import PointGoal
 
             return PointGoal(level, **kwargs)
 

@@ -20,12 +20,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.agents import AgentState, UpdateMetrics, init_agent, make_spec, make_update
+from spgjax.agents.offpolicy import AgentState, UpdateMetrics, init_agent, make_spec, make_update
 from spgjax.config import HPARAM_FIELDS, RUN_LENGTH_FIELDS, HParams, TrainConfig, run_lengths, with_run_defaults
 from spgjax.envs import VecEnv, VecEnvState, make_env
 from spgjax.ops import any_across
 from spgjax.networks import Networks, make_networks
-from spgjax.per import prioritised_replay
+from spgjax.replay.prioritised import prioritised_replay
 from spgjax.replay import ReplayBuffer, ReplayState, Transition, uniform_replay
 from spgjax.search import linear_schedule
 

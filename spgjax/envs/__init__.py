@@ -1,0 +1,13 @@
+"""Environments: what the training loops step.
+
+- ``vec``: ``VecEnv``, any brax-interface env vectorised over ``num_envs`` with an auto-reset that keeps the
+  true final observation and the termination/truncation split; ``make_env`` by name;
+- ``pointgoal``: the constrained PointGoal levels 0, 1 and 2 on MuJoCo MJX;
+- ``probes``: probe envs whose values are known in closed form, for the tests.
+
+Importing this package registers pointgoal0/1/2 with brax's environment registry.
+"""
+
+from spgjax.envs.vec import StepResult, VecEnv, VecEnvState, make_env, register_pointgoal
+
+__all__ = ["StepResult", "VecEnv", "VecEnvState", "make_env", "register_pointgoal"]
