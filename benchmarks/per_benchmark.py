@@ -32,7 +32,8 @@ OBS, ACT, BATCH, ADD = 17, 6, 256, 1000
 def _items(n, key):
     k1, k2 = jax.random.split(key)
     return Transition(obs=jax.random.normal(k1, (n, OBS)), action=jax.random.uniform(k2, (n, ACT)),
-                      reward=jnp.zeros(n), next_obs=jax.random.normal(k1, (n, OBS)), terminated=jnp.zeros(n))
+                      reward=jnp.zeros(n), next_obs=jax.random.normal(k1, (n, OBS)), terminated=jnp.zeros(n),
+                      cost=jnp.zeros(n), constraints=jnp.zeros((n, 0)))
 
 
 def _scanned(step, steps):

@@ -80,7 +80,8 @@ def random_batch(key: jax.Array, batch: int) -> Transition:
                       action=jax.random.uniform(action_key, (batch, ACTION_SIZE), minval=-1, maxval=1),
                       reward=jax.random.normal(reward_key, (batch,)),
                       next_obs=jax.random.normal(next_key, (batch, OBS_SIZE)),
-                      terminated=jnp.zeros((batch,)))
+                      terminated=jnp.zeros((batch,)), cost=jnp.zeros((batch,)),
+                      constraints=jnp.zeros((batch, 0)))
 
 
 def one_update(variant: str, num_samples: int, batch: int, unroll: bool | None = None):

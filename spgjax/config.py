@@ -17,6 +17,8 @@ import dataclasses
 import math
 from typing import Any, Literal
 
+from spgjax.registry import ALGORITHMS, ALGOS
+
 # Kept here (not derived from brax's registry) so that bad input is rejected without importing brax.
 BRAX_ENVS: tuple[str, ...] = (
     "halfcheetah", "hopper", "walker2d", "ant", "humanoid", "reacher", "swimmer", "inverted_pendulum",
@@ -28,7 +30,6 @@ ENVS: tuple[str, ...] = BRAX_ENVS + POINTGOAL_ENVS
 # brax implements swimmer (fluid drag) on the generalized pipeline only.
 ONLY_GENERALIZED: tuple[str, ...] = ("swimmer",)
 BACKENDS: tuple[str, ...] = ("auto", "spring", "positional", "generalized", "mjx")
-ALGOS: tuple[str, ...] = ("ddpg", "td3", "spg", "spg-td3", "spgr-td3")
 SEARCH_MODES: tuple[str, ...] = ("sequential", "parallel", "chunked")
 
 
@@ -89,8 +90,8 @@ class HParams:
 class TrainConfig:
     """Static settings of one run (changing one recompiles)."""
 
-    algo: Literal["ddpg", "td3", "spg", "spg-td3", "spgr-td3"] = "spg"
-    """Algorithm: ddpg (thesis Alg. 3), td3 (3.1.5), spg (SPG-OffGE, Alg. 4-5), spg-td3 (7.3.2), spgr-td3 (eq. 7.1-7.2)."""
+    algo: str = "spg"
+    """Algorithm (spgjax/registry.py holds each one's defaults and agent)."""
     env: str = "halfcheetah"
     """Environment: a brax env (halfcheetah, hopper, ...) or a constrained PointGoal task (pointgoal0, pointgoal1, pointgoal2; these log test_cost)."""
     backend: str = "auto"
@@ -291,31 +292,8 @@ def short_warmup(train: TrainConfig) -> int:
     return max(-(-train.batch_size // n) * n, (train.steps // 10) // n * n)
 
 
-# Per-algorithm defaults, applied under anything the user sets explicitly. Sources: thesis Table 7.2 and
-# Alg. 3 for DDPG (400-300 networks, action joining the critic after its first layer, Adam 1e-4, batch 64);
-# thesis 3.1.5 / Fujimoto et al. 2018 for TD3 (256-256, twin critics, delay 2, smoothing 0.2 / 0.5, 3e-4).
-# The warm-up is Table 7.2's 10,000 (the TrainConfig default) unless a table says otherwise.
-ALGO_DEFAULTS: dict[str, dict[str, Any]] = {
-    "ddpg": dict(actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1,
-                 policy_delay=1, target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4),
-    "td3": dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2,
-                policy_delay=2, target_smoothing=True, batch_size=256, actor_lr=3e-4, critic_lr=3e-4),
-    # SPG-OffGE: DDPG's networks and critic (Table 7.2: Adam 1e-4, batch 64, M = 8, sigma^2 from 1.0, gamma
-    # 0.99, 10,000 warm-up steps); expl_noise is the lambda of Alg. 5 line 4 (a = clip(mu(s) + lambda eps)).
-    "spg": dict(actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1,
-                policy_delay=1, target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8,
-                sigma2_start=1.0),
-    # SPG+TD3 and SPGR+TD3: TD3's critic machinery with Table 7.6 (256-256, Adam 1e-4, batch 64, M = 8, sigma^2
-    # 0.7, 50,000 warm-up steps). Target smoothing off: SPG's exploration "replaces the clipped noise addition
-    # of TD3" (7.3.2). Table 7.6 lists gamma in {0.95, 0.99}: SPGR+TD3 takes 0.95, the variant Table 7.7
-    # reports; the thesis does not say which gamma its one SPG+TD3 run used, so it keeps Table 7.2's 0.99.
-    "spg-td3": dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2,
-                    policy_delay=2, target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4,
-                    spg_samples=8, sigma2_start=0.7, warmup_steps=50_000, gamma=0.99),
-    "spgr-td3": dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2,
-                     policy_delay=2, target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4,
-                     spg_samples=8, sigma2_start=0.7, warmup_steps=50_000, gamma=0.95),
-}
+# Per-algorithm defaults (spgjax/registry.py, with their sources), applied under anything the user sets.
+ALGO_DEFAULTS: dict[str, dict[str, Any]] = {a.name: dict(a.defaults) for a in ALGORITHMS}
 
 TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig))
 HPARAM_FIELDS = tuple(f.name for f in dataclasses.fields(HParams))

@@ -39,8 +39,8 @@ from spgjax.cli import build_parser, config_overrides
 from spgjax.config import (HPARAM_FIELDS, TRAIN_FIELDS, ConfigError, HParams, TrainConfig, _flag, from_dict, resolve,
                            to_dict)
 
-METRIC_COLUMNS = ("step", "seed", "test_return", "train_return", "episodes", "critic_loss", "actor_loss", "q_mean",
-                  "improved", "fps")
+# metrics.csv: these, with the agent's own metrics (train.ChunkMetrics.agent, by name) before fps.
+LOOP_COLUMNS = ("step", "seed", "test_return", "train_return", "episodes")
 EXIT_DIVERGED = 3
 SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal's number, as a shell reports it
 # A periodic checkpoint also follows any chunk that ends this long after the last one (README, "Running").
@@ -50,15 +50,27 @@ SEED_AXIS = "seed"
 TIMING_COLUMNS = ("fps",)
 
 
-def metric_columns(has_cost: bool) -> tuple[str, ...]:
-    """METRIC_COLUMNS, with test_cost and train_cost after test_return and train_return for envs with costs
-    (state.info["cost"]: the PointGoal tasks)."""
-    if not has_cost:
-        return METRIC_COLUMNS
-    columns = list(METRIC_COLUMNS)
-    columns.insert(columns.index("test_return") + 1, "test_cost")
-    columns.insert(columns.index("train_return") + 1, "train_cost")
-    return tuple(columns)
+def metric_columns(has_cost: bool, agent_metrics: Sequence[str]) -> tuple[str, ...]:
+    """metrics.csv's header: LOOP_COLUMNS, with test_cost and train_cost after test_return and train_return for
+    envs with costs (state.info["cost"]: the PointGoal tasks), then the agent's metrics, then fps."""
+    columns = list(LOOP_COLUMNS)
+    if has_cost:
+        columns.insert(columns.index("test_return") + 1, "test_cost")
+        columns.insert(columns.index("train_return") + 1, "train_cost")
+    return tuple(columns) + tuple(agent_metrics) + TIMING_COLUMNS
+
+
+def metric_rows(metrics, seeds: Sequence[int], has_cost: bool, fps: float) -> list[dict[str, Any]]:
+    """One metrics.csv row per seed from a chunk's (host) ChunkMetrics."""
+    rows = []
+    for i, seed in enumerate(seeds):
+        row = {"step": int(metrics.env_steps[i]), "seed": seed, "test_return": _fmt(metrics.test_return[i]),
+               "train_return": _fmt(metrics.train_return[i]), "episodes": int(metrics.episodes[i])}
+        if has_cost:
+            row.update(test_cost=_fmt(metrics.test_cost[i]), train_cost=_fmt(metrics.train_cost[i]))
+        row.update({name: _fmt(value[i]) for name, value in metrics.agent.items()})
+        rows.append({**row, "fps": f"{fps:.1f}"})
+    return rows
 
 
 def _fail(message: str) -> NoReturn:
@@ -66,10 +78,10 @@ def _fail(message: str) -> NoReturn:
     raise SystemExit(2)
 
 
-def replay_bytes(config: TrainConfig, obs_size: int, action_size: int) -> int:
+def replay_bytes(config: TrainConfig, obs_size: int, action_size: int, num_constraints: int = 0) -> int:
     from spgjax.replay.prioritised import _tree_size
 
-    per_transition = 4 * (2 * obs_size + action_size + 2)
+    per_transition = 4 * (2 * obs_size + action_size + 3 + num_constraints)  # reward, terminated, cost
     tree = 4 * 2 * _tree_size(config.replay_capacity) if config.per else 0  # float32 levels: about 2P
     return config.seeds * (config.replay_capacity * per_transition + tree)
 
@@ -112,12 +124,15 @@ def _write_json(path: str, data: Any) -> None:
         os.replace(tmp, path)
 
 
-def _write_rows(path: str, rows: list[dict[str, Any]], columns: Sequence[str] = METRIC_COLUMNS) -> None:
+def _write_rows(path: str, rows: list[dict[str, Any]], columns: Sequence[str]) -> None:
     if not _is_writer():
         return
     tmp = path + ".tmp"
+    # A row read back from an older run's file may have columns this version does not log: kept, at the end.
+    columns = list(columns) + [c for row in rows for c in row if c not in columns]
+    columns = list(dict.fromkeys(columns))
     with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(columns))
+        writer = csv.DictWriter(f, fieldnames=columns, restval="")
         writer.writeheader()
         writer.writerows(rows)
     os.replace(tmp, path)
@@ -352,7 +367,9 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     log(f"spgjax: {config.algo} on {config.env} ({trainer.env.obs_size} obs, {trainer.env.action_size} actions), "
         f"{config.seeds} seed(s) x {config.num_envs} env(s), {config.steps} steps, jax {jax.__version__} on "
         f"{jax.devices()[0].device_kind}" + (f" x {num_devices} (seeds sharded)" if mesh else ""))
-    log(f"spgjax: replay will allocate {replay_bytes(config, trainer.env.obs_size, trainer.env.action_size) / 2**20:.1f}"
+    replay_mib = replay_bytes(config, trainer.env.obs_size, trainer.env.action_size,
+                              len(trainer.env.constraint_names)) / 2**20
+    log(f"spgjax: replay will allocate {replay_mib:.1f}"
         f" MiB on {jax.devices()[0].platform} ({config.seeds} x {config.replay_capacity} transitions)")
 
     seeds = [config.seed + i for i in range(config.seeds)]
@@ -363,7 +380,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     rows: list[dict[str, Any]] = []
     step = checkpointer.latest_step() if resuming else None
     if step is not None:
-        state = put_seeds(_restore(checkpointer, step, state, config, changed_hparams), mesh)
+        state = put_seeds(_restore(checkpointer, step, state, config, changed_hparams, trainer.agent), mesh)
         try:
             check_seeds_in_step(gather(state.env_steps), gather(state.agent.num_updates))
         except ValueError as err:
@@ -373,7 +390,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         if os.path.exists(metrics_path):
             rows = [r for r in _read_rows(metrics_path) if int(r["step"]) <= step]
         log(f"spgjax: resumed from step {step}")
-    columns = metric_columns(trainer.env.has_cost)
+    columns = metric_columns(trainer.env.has_cost, trainer.metric_names())
     _write_rows(metrics_path, rows, columns)
     env_steps = int(gather(state.env_steps)[0])
     compiled = {}
@@ -398,14 +415,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         dt = time.perf_counter() - t0
         env_steps = int(metrics.env_steps[0])
         fps = length / dt
-        for i, seed in enumerate(seeds):
-            rows.append({"step": env_steps, "seed": seed, "test_return": _fmt(metrics.test_return[i]),
-                         "train_return": _fmt(metrics.train_return[i]), "episodes": int(metrics.episodes[i]),
-                         "critic_loss": _fmt(metrics.critic_loss[i]), "actor_loss": _fmt(metrics.actor_loss[i]),
-                         "q_mean": _fmt(metrics.q_mean[i]), "improved": _fmt(metrics.improved[i]),
-                         "fps": f"{fps:.1f}"})
-            if trainer.env.has_cost:
-                rows[-1].update(test_cost=_fmt(metrics.test_cost[i]), train_cost=_fmt(metrics.train_cost[i]))
+        rows.extend(metric_rows(metrics, seeds, trainer.env.has_cost, fps))
         _write_rows(metrics_path, rows, columns)
         diverged = divergence(metrics, seeds)
         if diverged:
@@ -452,17 +462,15 @@ def _run_chunk(compiled_chunk, state, gather):
 
 
 def divergence(metrics, seeds: Sequence[int]) -> str | None:
-    """The first non-finite quantity of a chunk, as "seed S: NAME is VALUE", or None. actor_loss counts only
-    where the actor was updated (it is nan by design in a chunk without actor updates)."""
-    import numpy as np
-
+    """The first non-finite quantity of a chunk, as "seed S: NAME is VALUE", or None. A metric counts only where
+    the chunk computed it (actor_loss is nan by design in a chunk without actor updates, every update metric in
+    a chunk of warm-up)."""
     for i, seed in enumerate(seeds):
         if not metrics.finite[i]:
-            return f"seed {seed}: the actor or critic parameters are not finite"
-        for name in ("critic_loss", "q_mean") + (("actor_loss",) if metrics.actor_updates[i] > 0 else ()):
-            value = float(getattr(metrics, name)[i])
-            if not np.isfinite(value):
-                return f"seed {seed}: {name} is {value}"
+            return f"seed {seed}: the agent's parameters or optimiser state are not finite"
+        for name in sorted(metrics.nonfinite):
+            if metrics.nonfinite[name][i]:
+                return f"seed {seed}: {name} is {float(metrics.agent[name][i])}"
     return None
 
 
@@ -478,7 +486,7 @@ def _history(config_path: str, config: TrainConfig, changed: dict[str, float] | 
     return {"history": history} if history else {}
 
 
-def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hparams):
+def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hparams, agent):
     """The checkpoint at ``step`` restored into ``template``'s structure. A run extended to more steps may have
     a larger replay buffer (its capacity is min(--buffer-size, --steps)): the checkpoint is read at the size it
     was saved with and padded (``replay.pad_capacity``). Changed traced hyperparameters are applied."""
@@ -496,7 +504,7 @@ def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hpa
     if changed_hparams:
         from spgjax.training.offpolicy import with_hparams
 
-        state = with_hparams(state, changed_hparams)
+        state = with_hparams(state, changed_hparams, agent.learning_rates)
     return state
 
 

@@ -10,12 +10,13 @@ from spgjax.replay import Transition
 
 def _example():
     return Transition(obs=jnp.zeros(1), action=jnp.zeros(1), reward=jnp.float32(0), next_obs=jnp.zeros(1),
-                      terminated=jnp.float32(0))
+                      terminated=jnp.float32(0), cost=jnp.float32(0), constraints=jnp.zeros(0))
 
 
 def _batch(n, offset=0):
     v = jnp.arange(offset, offset + n, dtype=jnp.float32)
-    return Transition(obs=v[:, None], action=v[:, None], reward=v, next_obs=v[:, None], terminated=jnp.zeros(n))
+    return Transition(obs=v[:, None], action=v[:, None], reward=v, next_obs=v[:, None], terminated=jnp.zeros(n),
+                      cost=jnp.zeros(n), constraints=jnp.zeros((n, 0)))
 
 
 def _filled(capacity=16, n=10, batch_size=64, alpha=0.6, **kw):

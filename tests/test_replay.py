@@ -10,12 +10,12 @@ def _batch(values):
     values = jnp.asarray(values, jnp.float32)
     n = values.shape[0]
     return Transition(obs=values[:, None], action=values[:, None], reward=values, next_obs=values[:, None] + 0.5,
-                      terminated=jnp.zeros(n))
+                      terminated=jnp.zeros(n), cost=values / 10, constraints=jnp.stack([values, -values], -1))
 
 
 def _example():
     return Transition(obs=jnp.zeros(1), action=jnp.zeros(1), reward=jnp.float32(0), next_obs=jnp.zeros(1),
-                      terminated=jnp.float32(0))
+                      terminated=jnp.float32(0), cost=jnp.float32(0), constraints=jnp.zeros(2))
 
 
 def test_wraparound_overwrites_oldest_in_order():
@@ -27,6 +27,9 @@ def test_wraparound_overwrites_oldest_in_order():
     assert int(state.size) == 5 and int(state.insert_pos) == 2
     np.testing.assert_array_equal(state.data.reward, [6, 7, 3, 4, 5])
     np.testing.assert_array_equal(state.data.next_obs[:, 0], np.array([6, 7, 3, 4, 5]) + 0.5)
+    # The cost indicator and the constraint signals travel with their transition.
+    np.testing.assert_allclose(state.data.cost, np.array([6, 7, 3, 4, 5]) / 10)
+    np.testing.assert_array_equal(state.data.constraints, np.array([[6, -6], [7, -7], [3, -3], [4, -4], [5, -5]]))
     state = buf.add(state, _batch([8, 9, 10, 11, 12]))  # a full lap
     np.testing.assert_array_equal(state.data.reward, [11, 12, 8, 9, 10])
     assert int(state.insert_pos) == 2

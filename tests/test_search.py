@@ -132,7 +132,8 @@ def _spgr_setup(normalizer="q_astar"):
     critic = networks.critic_init(jax.random.key(1))
     obs = jax.random.normal(jax.random.key(2), (32, 2))
     batch = Transition(obs=obs, action=jax.random.uniform(jax.random.key(3), (32, A), minval=-1, maxval=1),
-                       reward=jnp.zeros(32), next_obs=obs, terminated=jnp.zeros(32))
+                       reward=jnp.zeros(32), next_obs=obs, terminated=jnp.zeros(32), cost=jnp.zeros(32),
+                       constraints=jnp.zeros((32, 0)))
     hp = jax.tree.map(jnp.float32, hparams)
     return networks, actor, critic, batch, hp
 

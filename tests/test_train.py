@@ -48,7 +48,7 @@ def test_vmap_over_seeds_equals_each_seed_alone(seed_axis):
                      state.agent.actor_params, alone.agent.actor_params)
         for vm, m in zip(vmetrics, metrics):
             np.testing.assert_allclose(vm.test_return[i], m.test_return, rtol=1e-4, atol=1e-3)
-            np.testing.assert_allclose(vm.critic_loss[i], m.critic_loss, rtol=1e-3, atol=1e-5)
+            np.testing.assert_allclose(vm.agent["critic_loss"][i], m.agent["critic_loss"], rtol=1e-3, atol=1e-5)
         assert int(state.env_steps[i]) == int(alone.env_steps) == config.steps
     # Different seeds learn different things.
     assert not np.allclose(state.agent.actor_params["params"]["Dense_0"]["kernel"][0],
@@ -97,7 +97,7 @@ def test_warmup_then_updates_and_delay():
     state, m = chunk(state)
     # The first chunk is warm-up but for its last iteration: updates start in the iteration whose env_steps
     # reaches warmup_steps (200), so the chunk ends with exactly one update.
-    assert int(state.agent.num_updates) == 1 and float(m.critic_loss) > 0
+    assert int(state.agent.num_updates) == 1 and float(m.agent["critic_loss"]) > 0
     assert config.total_updates == 201
     state, m = chunk(state)
     assert int(state.agent.num_updates) == 201
@@ -132,7 +132,7 @@ def test_evaluation_ignores_steps_after_the_episode_ended():
     config, hparams = resolve({**SMALL, "algo": "ddpg", "episode_length": 10})
     trainer = make_train(config, env=VecEnv(_NanAfterEnd(), config.episode_length))
     state = jax.jit(trainer.init)(jax.random.key(0), hparams)
-    result = jax.jit(trainer.evaluate, static_argnums=2)(state.agent.actor_params, jax.random.key(1), 2)
+    result = jax.jit(trainer.evaluate, static_argnums=2)(state.agent, jax.random.key(1), 2)
     np.testing.assert_array_equal(result.returns, [3.0, 3.0])
 
 

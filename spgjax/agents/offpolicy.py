@@ -1,8 +1,9 @@
-"""Off-policy actor-critic agents: one agent state, one update step, per algorithm only what differs.
+"""The deterministic actor-critic agents: one agent state, one update step, per algorithm only what differs.
 
 DDPG, TD3, SPG-OffGE, SPG+TD3 and SPGR+TD3 share the critic regression, the target networks and the loop.
 What differs is expressed by the ``AlgoSpec``: TD3's target smoothing and policy delay (the number of
 critics is a network setting) and the actor loss (DPG, or SPG's regression onto the searched a*).
+``make_agent`` gives any of them as an ``agents.base.Agent``.
 """
 
 from __future__ import annotations
@@ -11,12 +12,12 @@ from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import optax
 from flax import struct
 
 from spgjax import ops
+from spgjax.agents.base import Agent, Metrics, gradient_step, init_optimizer, metric
 from spgjax.config import TrainConfig
-from spgjax.networks import Networks
+from spgjax.networks import Networks, make_networks
 from spgjax.replay import Transition
 from spgjax.search import SearchResult, linear_schedule, search_rounds, spg_search
 
@@ -34,14 +35,6 @@ class AgentState:
     num_updates: jax.Array  # int32: critic updates done so far
 
 
-class UpdateMetrics(NamedTuple):
-    critic_loss: jax.Array
-    actor_loss: jax.Array
-    q_mean: jax.Array
-    actor_updated: jax.Array  # 1.0 where the (delayed) actor update ran
-    improved: jax.Array  # SPG: fraction of the batch where the search improved on mu(s); nan otherwise
-
-
 # actor_loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key)
 #   -> (loss, improved_fraction). critic_params is the critic after this update's critic step (DDPG and TD3
 #   differentiate through it); search_critic_params is the critic before it (SPG's Alg. 5 runs the search,
@@ -56,22 +49,15 @@ class AlgoSpec(NamedTuple):
     actor_loss: ActorLoss
     target_smoothing: bool  # TD3's noise on the target action
     policy_delay: int
-
-
-def make_optimizer() -> optax.GradientTransformation:
-    # inject_hyperparams puts the learning rate into the optimiser state, so it is traced (and vmappable).
-    return optax.inject_hyperparams(optax.adam)(learning_rate=1e-3)
+    searches: bool  # the actor loss runs SPG's search (it reports the fraction of rows it improved)
 
 
 def init_agent(key: jax.Array, networks: Networks, actor_lr: jax.Array, critic_lr: jax.Array) -> AgentState:
     actor_key, critic_key = jax.random.split(key)
     actor_params = networks.actor_init(actor_key)
     critic_params = networks.critic_init(critic_key)
-    optimizer = make_optimizer()
-    actor_opt_state = optimizer.init(actor_params)
-    critic_opt_state = optimizer.init(critic_params)
-    actor_opt_state.hyperparams["learning_rate"] = jnp.asarray(actor_lr, jnp.float32)
-    critic_opt_state.hyperparams["learning_rate"] = jnp.asarray(critic_lr, jnp.float32)
+    actor_opt_state = init_optimizer(actor_params, actor_lr)
+    critic_opt_state = init_optimizer(critic_params, critic_lr)
     return AgentState(actor_params=actor_params, critic_params=critic_params,
                       target_actor_params=actor_params, target_critic_params=critic_params,
                       actor_opt_state=actor_opt_state, critic_opt_state=critic_opt_state,
@@ -146,30 +132,34 @@ def make_spec(config: TrainConfig, networks: Networks) -> AlgoSpec:
     (on by default for td3 only: SPG+TD3's exploration replaces it, thesis 7.3.2)."""
     algo, delay, smoothing = config.algo, config.policy_delay, config.target_smoothing
     if algo in ("ddpg", "td3"):
-        return AlgoSpec(algo, dpg_actor_loss(networks), target_smoothing=smoothing, policy_delay=delay)
+        return AlgoSpec(algo, dpg_actor_loss(networks), target_smoothing=smoothing, policy_delay=delay,
+                        searches=False)
     rounds = search_rounds(config.search, config.spg_samples, config.search_rounds)
     if algo == "spg":
         # SPG-OffGE: DDPG's critic target with mu'(s') (eq. 4.2). The reference code used the action searched
         # for s at s' (Q'(s', a*(s))) and left the actor target unused.
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
                               unroll=config.search_unroll)
-        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay)
+        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, searches=True)
     if algo in ("spg-td3", "spgr-td3"):
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
                               regularised=algo == "spgr-td3", normalizer=config.spgr_normalizer,
                               unroll=config.search_unroll)
-        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay)
+        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, searches=True)
     raise ValueError(f"unknown algo {algo!r}")
 
 
 def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None):
     """One gradient update: critic regression every call, actor and targets every ``policy_delay``-th.
 
+    Returns ``update(agent, batch, weights, hparams, key) -> (agent, metrics, priorities)``: metrics
+    critic_loss and q_mean (the first critic's mean Q on the batch) every update; actor_loss, and for SPG's
+    search the fraction of rows it improved (``improved``), weighted by whether the actor was updated.
+
     ``seed_axis``: the name of an enclosing vmap over seeds, so that the delay stays a real branch. The seeds
-    must then be at the same update count (``spgjax.training.offpolicy.check_seeds_in_step``): the branch is taken or skipped for
-    all of them together.
+    must then be at the same update count (``spgjax.training.offpolicy.check_seeds_in_step``): the branch is
+    taken or skipped for all of them together.
     """
-    optimizer = make_optimizer()
 
     def critic_targets(agent: AgentState, batch: Transition, hparams, key: jax.Array) -> jax.Array:
         next_action = networks.actor_apply(agent.target_actor_params, batch.next_obs)
@@ -193,19 +183,15 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
         target_key, actor_key = jax.random.split(key)
         search_critic_params, num_updates = agent.critic_params, agent.num_updates
         targets = critic_targets(agent, batch, hparams, target_key)
-        (c_loss, (td_errors, qs)), c_grads = jax.value_and_grad(critic_loss, has_aux=True)(
-            agent.critic_params, batch, targets, weights)
-        c_updates, critic_opt_state = optimizer.update(c_grads, agent.critic_opt_state, agent.critic_params)
-        critic_params = optax.apply_updates(agent.critic_params, c_updates)
+        critic_params, critic_opt_state, c_loss, (td_errors, qs) = gradient_step(
+            critic_loss, agent.critic_params, agent.critic_opt_state, batch, targets, weights)
         agent = agent.replace(critic_params=critic_params, critic_opt_state=critic_opt_state,
                               num_updates=agent.num_updates + 1)
 
         def actor_step(agent: AgentState):
-            (a_loss, improved), a_grads = jax.value_and_grad(spec.actor_loss, has_aux=True)(
-                agent.actor_params, agent.critic_params, search_critic_params, batch, hparams, num_updates,
-                actor_key)
-            a_updates, actor_opt_state = optimizer.update(a_grads, agent.actor_opt_state, agent.actor_params)
-            actor_params = optax.apply_updates(agent.actor_params, a_updates)
+            actor_params, actor_opt_state, a_loss, improved = gradient_step(
+                spec.actor_loss, agent.actor_params, agent.actor_opt_state, agent.critic_params,
+                search_critic_params, batch, hparams, num_updates, actor_key)
             agent = agent.replace(
                 actor_params=actor_params, actor_opt_state=actor_opt_state,
                 target_actor_params=ops.polyak(actor_params, agent.target_actor_params, hparams.tau),
@@ -225,13 +211,38 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
         else:
             # Under a named seed axis the branch runs for every seed when any is due. That is exact because all
             # seeds of a sweep share num_updates (it starts at 0 and grows with env_steps, the same in every
-            # seed); training.offpolicy.check_seeds_in_step asserts it wherever a state enters a sweep. A per-seed select
-            # instead would add a kernel per parameter leaf to every update (30 more of 441 for 8 vmapped TD3
-            # seeds in the CPU build's HLO), a real cost where the update is launch-bound (a GPU at batch 64).
+            # seed); training.offpolicy.check_seeds_in_step asserts it wherever a state enters a sweep. A
+            # per-seed select instead would add a kernel per parameter leaf to every update (30 more of 441 for
+            # 8 vmapped TD3 seeds in the CPU build's HLO), a real cost where the update is launch-bound (a GPU
+            # at batch 64).
             agent, (a_loss, improved) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
-        metrics = UpdateMetrics(critic_loss=c_loss, actor_loss=a_loss, q_mean=jnp.mean(qs[0]),
-                                actor_updated=do_actor.astype(jnp.float32), improved=improved)
+        actor_updated = do_actor.astype(jnp.float32)
+        metrics: Metrics = dict(critic_loss=metric(c_loss), q_mean=metric(jnp.mean(qs[0])),
+                                actor_loss=metric(a_loss, actor_updated))
+        if spec.searches:
+            metrics["improved"] = metric(improved, actor_updated)
         # Priorities for a prioritised buffer: the first critic's absolute TD error.
         return agent, metrics, jnp.abs(td_errors[0])
 
     return update
+
+
+def make_agent(config: TrainConfig, obs_size: int, action_size: int, seed_axis: str | None = None) -> Agent:
+    """``config.algo`` (one of the deterministic actor-critic family) as an ``Agent``."""
+    networks = make_networks(obs_size, action_size, config.actor_hidden, config.critic_hidden,
+                             config.critic_action_layer, config.num_critics)
+    update = make_update(make_spec(config, networks), networks, seed_axis)
+
+    def init(key: jax.Array, hparams) -> AgentState:
+        return init_agent(key, networks, hparams.actor_lr, hparams.critic_lr)
+
+    def act(agent: AgentState, obs: jax.Array, key: jax.Array | None = None, noise_std=None):
+        """mu(s), or clip(mu(s) + noise_std eps, -1, 1) with eps ~ N(0, I) drawn from ``key`` (Gaussian
+        exploration: DDPG Alg. 3 line 8, SPG's lambda of Alg. 5 line 4)."""
+        action = networks.actor_apply(agent.actor_params, obs)
+        if key is not None:
+            action = jnp.clip(action + noise_std * jax.random.normal(key, action.shape), -1, 1)
+        return action, {}
+
+    return Agent(init=init, act=act, update=update, networks=networks,
+                 learning_rates={"actor_lr": "actor_opt_state", "critic_lr": "critic_opt_state"})

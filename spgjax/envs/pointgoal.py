@@ -416,6 +416,9 @@ class PointGoal(_BraxEnv):
             self._data0 = _mjx.make_data(self.sys)
 
     # brax.envs.Env interface ------------------------------------------------------------------------------------
+    # The continuous signals behind the cost indicator, in state.info (spgjax.envs.vec.VecEnv reads them).
+    constraint_names = COST_COMPONENTS
+
     @property
     def observation_size(self) -> int:
         return self.config.observation_size

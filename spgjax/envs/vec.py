@@ -68,6 +68,7 @@ class StepResult(NamedTuple):
     episode_return: jax.Array  # return of the episode that just ended (valid where ended)
     cost: jax.Array  # the step's cost indicator, state.info["cost"] (0 for envs without costs)
     episode_cost: jax.Array  # cost of the episode that just ended (valid where ended)
+    constraints: jax.Array  # [n, K]: the env's continuous constraint signals (VecEnv.constraint_names) after the step
 
     @property
     def ended(self) -> jax.Array:
@@ -91,10 +92,23 @@ class VecEnv:
         # Constrained tasks put their per-step cost indicator in state.info["cost"] (spgjax/envs/pointgoal.py).
         info = jax.eval_shape(env.reset, jax.random.key(0)).info
         self.has_cost = "cost" in info
+        # The continuous signals behind the indicator, each a scalar in state.info, named by the env's
+        # ``constraint_names`` (PointGoal: hazard penetration, vase contacts, displacement and speed; the
+        # Safety Layer and the cost critics' "--cost-signal" read them). None for the Brax envs.
+        self.constraint_names: tuple[str, ...] = tuple(getattr(env, "constraint_names", ()))
+        missing = [name for name in self.constraint_names if name not in info]
+        if missing:
+            raise ValueError(f"{type(env).__name__} names constraint signals its state.info lacks: {missing}")
 
     def step_cost(self, core) -> jax.Array:
         """The cost indicator of a batch of brax states ([n]; zeros for envs without costs)."""
         return core.info["cost"] if self.has_cost else jnp.zeros_like(core.reward)
+
+    def step_constraints(self, core) -> jax.Array:
+        """The constraint signals of a batch of brax states, [n, K] (K = 0 for envs without them)."""
+        if not self.constraint_names:
+            return jnp.zeros(core.reward.shape + (0,), jnp.float32)
+        return jnp.stack([core.info[name] for name in self.constraint_names], axis=-1).astype(jnp.float32)
 
     def _reset(self, key: jax.Array, num_envs: int):
         return _strong(jax.vmap(self.env.reset)(jax.random.split(key, num_envs)))
@@ -136,7 +150,8 @@ class VecEnv:
         # A reset costs about two steps and most steps end no episode, so it runs only when one did.
         core = jax.lax.cond(any_across(jnp.any(ended), axis_name), reset_ended, lambda s: s, stepped)
         result = StepResult(reward=stepped.reward, next_obs=stepped.obs, terminated=terminated,
-                            truncated=truncated, episode_return=episode_return, cost=cost, episode_cost=episode_cost)
+                            truncated=truncated, episode_return=episode_return, cost=cost, episode_cost=episode_cost,
+                            constraints=self.step_constraints(stepped))
         new_state = VecEnvState(core=core, episode_step=jnp.where(ended, 0, episode_step),
                                 episode_return=jnp.where(ended, 0.0, episode_return),
                                 episode_cost=jnp.where(ended, 0.0, episode_cost))

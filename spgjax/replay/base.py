@@ -29,6 +29,8 @@ class Transition:
     reward: jax.Array
     next_obs: jax.Array  # the true next observation, also at the end of an episode
     terminated: jax.Array  # 1.0 where the task ended (no bootstrap); truncation is not stored as an end
+    cost: jax.Array  # the step's cost indicator c in {0, 1} (0 for envs without costs)
+    constraints: jax.Array  # [K] the env's continuous constraint signals after the step (K = 0 without costs)
 
 
 @struct.dataclass

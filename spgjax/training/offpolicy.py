@@ -20,13 +20,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.agents.offpolicy import AgentState, UpdateMetrics, init_agent, make_spec, make_update
+from spgjax.agents.base import Agent, Metric, all_finite, with_learning_rates
 from spgjax.config import HPARAM_FIELDS, RUN_LENGTH_FIELDS, HParams, TrainConfig, run_lengths, with_run_defaults
 from spgjax.envs import VecEnv, VecEnvState, make_env
 from spgjax.ops import any_across
-from spgjax.networks import Networks, make_networks
-from spgjax.replay.prioritised import prioritised_replay
-from spgjax.replay import ReplayBuffer, ReplayState, Transition, uniform_replay
+from spgjax.registry import make_agent
+from spgjax.replay import ReplayBuffer, ReplayState, Transition, prioritised_replay, uniform_replay
 from spgjax.search import linear_schedule
 
 
@@ -34,7 +33,7 @@ from spgjax.search import linear_schedule
 class TrainState:
     """The whole state of one seed's run: checkpointing it and resuming continues the run exactly."""
 
-    agent: AgentState
+    agent: Any  # the algorithm's own state dataclass (agents.base.Agent.init)
     replay: ReplayState
     env: VecEnvState
     hparams: HParams  # float32 leaves (traced)
@@ -42,19 +41,19 @@ class TrainState:
     env_steps: jax.Array  # int32: environment steps taken (all envs together)
 
 
-class ChunkMetrics(NamedTuple):
+@struct.dataclass
+class ChunkMetrics:
+    """What one chunk logs: the loop's own figures, and the agent's named metrics (metrics.csv's columns)."""
+
     env_steps: jax.Array
     test_return: jax.Array  # mean over config.eval_episodes test episodes
     test_cost: jax.Array  # mean over the test episodes of the summed cost indicator (0 for envs without costs)
     train_return: jax.Array  # mean return of the training episodes that ended in this chunk (nan if none)
     train_cost: jax.Array  # mean cost of the training episodes that ended in this chunk (nan if none)
     episodes: jax.Array  # training episodes ended in this chunk
-    critic_loss: jax.Array
-    actor_loss: jax.Array  # mean over the updates where the actor was updated (nan if none)
-    q_mean: jax.Array
-    improved: jax.Array  # SPG: mean fraction of rows whose search improved on mu(s) (nan for DDPG/TD3)
-    actor_updates: jax.Array  # actor updates in this chunk (TD3's delay, warm-up: fewer than the critic's)
-    finite: jax.Array  # 1.0 if every actor and critic parameter is finite at the chunk's end (the NaN guard)
+    agent: dict  # name -> the weighted mean over the chunk of the agent's Metric (nan where never computed)
+    nonfinite: dict  # name -> 1.0 where that metric was computed in this chunk and its mean is not finite
+    finite: jax.Array  # 1.0 if every float of the agent state is finite at the chunk's end (the NaN guard)
 
 
 class EvalResult(NamedTuple):
@@ -73,9 +72,11 @@ class Trainer(NamedTuple):
     evaluate: Callable[[Any, jax.Array, int], EvalResult]  # (actor_params, key, episodes)
     final_eval: Callable[[TrainState], EvalResult]
     env: VecEnv
-    networks: Networks
+    agent: Agent
+    networks: Any  # agent.networks
     replay: ReplayBuffer
     chunk_steps: int  # env steps of ``chunk`` (config.eval_every)
+    metric_names: Callable[[], tuple[str, ...]]  # the agent's metric names (ChunkMetrics.agent), sorted
 
 
 # HParams is a plain frozen dataclass (config.py imports no JAX); registered here as a pytree so that it
@@ -105,19 +106,14 @@ def check_seeds_in_step(env_steps, num_updates) -> None:
                              f"{', '.join(str(v) for v in sorted(set(values.tolist())))}; run such states apart")
 
 
-def with_hparams(state: TrainState, changes: dict[str, float]) -> TrainState:
+def with_hparams(state: TrainState, changes: dict[str, float], learning_rates: dict[str, str]) -> TrainState:
     """A state (vmapped or not) with traced hyperparameters changed: in ``state.hparams`` and, for the learning
-    rates, in the optimiser states that carry them (optax.inject_hyperparams). What --resume with
-    --actor-lr (say) applies to the restored checkpoint."""
+    rates, in the optimiser states that carry them (optax.inject_hyperparams; ``learning_rates`` is the agent's
+    map from each rate to its state field, ``Agent.learning_rates``). What --resume with --actor-lr (say)
+    applies to the restored checkpoint."""
     hp = dataclasses.replace(state.hparams, **{k: jnp.full_like(getattr(state.hparams, k), v)
                                                for k, v in changes.items()})
-    agent = state.agent
-    for name, field in (("actor_lr", "actor_opt_state"), ("critic_lr", "critic_opt_state")):
-        if name in changes:
-            opt = getattr(agent, field)
-            lr = jnp.full_like(opt.hyperparams["learning_rate"], changes[name])
-            agent = agent.replace(**{field: opt._replace(hyperparams={**opt.hyperparams, "learning_rate": lr})})
-    return state.replace(hparams=hp, agent=agent)
+    return state.replace(hparams=hp, agent=with_learning_rates(state.agent, learning_rates, changes))
 
 
 def traced_run_defaults(config: TrainConfig, hp: HParams) -> HParams:
@@ -143,10 +139,7 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
     """
     config = with_run_defaults(config, HParams())[0]
     env = env if env is not None else make_env(config.env, config.backend, config.episode_length)
-    networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
-                             config.critic_action_layer, config.num_critics)
-    spec = make_spec(config, networks)
-    update = make_update(spec, networks, seed_axis)
+    agent_fns = make_agent(config, env.obs_size, env.action_size, seed_axis)
     if config.per:
         replay = prioritised_replay(config.replay_capacity, config.batch_size, config.per_alpha,
                                     config.per_beta_start, config.per_beta_steps)
@@ -157,35 +150,43 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
     def init(key: jax.Array, hparams: HParams) -> TrainState:
         agent_key, env_key, run_key = jax.random.split(key, 3)
         hp = traced_run_defaults(config, hparams_to_arrays(hparams))
-        agent = init_agent(agent_key, networks, hp.actor_lr, hp.critic_lr)
-        example = Transition(obs=jnp.zeros(env.obs_size), action=jnp.zeros(action_size), reward=jnp.float32(0),
-                             next_obs=jnp.zeros(env.obs_size), terminated=jnp.float32(0))
-        return TrainState(agent=agent, replay=replay.init(example), env=env.reset(env_key, n_envs), hparams=hp,
+        agent = agent_fns.init(agent_key, hp)
+        return TrainState(agent=agent, replay=replay.init(example_transition()), env=env.reset(env_key, n_envs),
+                          hparams=hp,
                           key=run_key, env_steps=jnp.int32(0))
+
+    def example_transition() -> Transition:
+        return Transition(obs=jnp.zeros(env.obs_size), action=jnp.zeros(action_size), reward=jnp.float32(0),
+                          next_obs=jnp.zeros(env.obs_size), terminated=jnp.float32(0), cost=jnp.float32(0),
+                          constraints=jnp.zeros(len(env.constraint_names)))
 
     def collect_action(state: TrainState, key: jax.Array) -> jax.Array:
         random_key, noise_key = jax.random.split(key)
         obs = state.env.core.obs
         uniform = jax.random.uniform(random_key, (n_envs, action_size), minval=-1.0, maxval=1.0)
-        policy = networks.actor_apply(state.agent.actor_params, obs)
         hp = state.hparams
         # Constant unless --expl-noise-end is set (the thesis' DDPG decays its noise over training, 3.1.4).
         after_warmup = jnp.maximum(state.env_steps - config.warmup_steps, 0).astype(jnp.float32)
         noise_std = linear_schedule(hp.expl_noise, hp.expl_noise_end, hp.expl_decay_steps, after_warmup)
-        noisy = jnp.clip(policy + noise_std * jax.random.normal(noise_key, policy.shape), -1, 1)
+        noisy, _ = agent_fns.act(state.agent, obs, noise_key, noise_std)
         # Warm-up: uniform random actions for the first warmup_steps environment steps.
         return jnp.where(state.env_steps < config.warmup_steps, uniform, noisy)
 
-    def gradient_updates(agent: AgentState, replay_state: ReplayState, hparams, key: jax.Array):
+    def gradient_updates(agent, replay_state: ReplayState, hparams, key: jax.Array):
+        """config.updates_per_iter updates; their metrics summed as (sum of value x weight, sum of weight)."""
+
         def one_update(carry, update_key):
             agent, replay_state = carry
             sample_key, step_key = jax.random.split(update_key)
             batch, info = replay.sample(replay_state, sample_key)
-            agent, metrics, priorities = update(agent, batch, info.weights, hparams, step_key)
+            agent, metrics, priorities = agent_fns.update(agent, batch, info.weights, hparams, step_key)
             replay_state = replay.update(replay_state, info.indices, priorities)
             return (agent, replay_state), metrics
 
-        return jax.lax.scan(one_update, (agent, replay_state), jax.random.split(key, config.updates_per_iter))
+        (agent, replay_state), metrics = jax.lax.scan(one_update, (agent, replay_state),
+                                                      jax.random.split(key, config.updates_per_iter))
+        return agent, replay_state, {name: Metric(value=jnp.sum(m.value * m.weight), weight=jnp.sum(m.weight))
+                                     for name, m in metrics.items()}
 
     def iteration(state: TrainState, _):
         key, action_key, env_key, update_key = jax.random.split(state.key, 4)
@@ -193,18 +194,19 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         obs = state.env.core.obs
         env_state, step = env.step(state.env, action, env_key, seed_axis)
         replay_state = replay.add(state.replay, Transition(obs=obs, action=action, reward=step.reward,
-                                                           next_obs=step.next_obs, terminated=step.terminated))
+                                                           next_obs=step.next_obs, terminated=step.terminated,
+                                                           cost=step.cost, constraints=step.constraints))
         env_steps = state.env_steps + n_envs
 
         def train(args):
             agent, replay_state = args
-            (agent, replay_state), metrics = gradient_updates(agent, replay_state, state.hparams, update_key)
-            return agent, replay_state, jax.tree.map(jnp.mean, metrics)
+            return gradient_updates(agent, replay_state, state.hparams, update_key)
 
         def no_train(args):
             agent, replay_state = args
-            zero = jnp.float32(0.0)
-            return agent, replay_state, UpdateMetrics(zero, zero, zero, zero, zero)
+            # Weights 0: the chunk's means count only the iterations that trained.
+            shapes = jax.eval_shape(train, args)[2]
+            return agent, replay_state, jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
 
         # No updates during warm-up; the first updates run once warmup_steps transitions are stored.
         trained = env_steps >= config.warmup_steps
@@ -213,18 +215,19 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         # Exact under any_across: env_steps starts at 0 and grows by num_envs in every seed, so all seeds leave
         # their warm-up at the same iteration. (A per-seed select here would copy the whole replay buffer.)
         ended = step.ended
-        out = dict(trained=trained.astype(jnp.float32), metrics=metrics, ended=jnp.sum(ended),
+        out = dict(metrics=metrics, ended=jnp.sum(ended),
                    ended_return=jnp.sum(ended * step.episode_return), ended_cost=jnp.sum(ended * step.episode_cost))
         new_state = state.replace(agent=agent, replay=replay_state, env=env_state, key=key, env_steps=env_steps)
         return new_state, out
 
-    def evaluate(actor_params, key: jax.Array, episodes: int) -> EvalResult:
-        """Deterministic policy on ``episodes`` vectorised test episodes of episode_length steps."""
+    def evaluate(agent, key: jax.Array, episodes: int) -> EvalResult:
+        """The agent's deterministic policy (``act`` without a key) on ``episodes`` vectorised test episodes
+        of episode_length steps."""
         eval_state = env.reset(key, episodes)
 
         def body(carry, _):
             env_state, alive, total, total_cost = carry
-            action = networks.actor_apply(actor_params, env_state.core.obs)
+            action, _ = agent_fns.act(agent, env_state.core.obs)
             core = jax.vmap(env.env.step)(env_state.core, action)
             # where, not alive * reward: an env stepped past its end may give nan or inf, and 0 * nan is nan.
             total = total + jnp.where(alive > 0, core.reward, 0.0)
@@ -248,34 +251,40 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         state, out = jax.lax.scan(iteration, state, None, length=iterations)
         eval_key, run_key = jax.random.split(state.key)
         state = state.replace(key=run_key)
-        test = evaluate(state.agent.actor_params, eval_key, config.eval_episodes)
-        n_trained = jnp.maximum(jnp.sum(out["trained"]), 1.0)
-        m = out["metrics"]
-        n_actor = jnp.maximum(jnp.sum(m.actor_updated), 1e-9)
+        test = evaluate(state.agent, eval_key, config.eval_episodes)
+        sums = jax.tree.map(jnp.sum, out["metrics"])  # over the chunk's iterations
+        means = {name: jnp.where(m.weight > 0, m.value / jnp.where(m.weight > 0, m.weight, 1.0), jnp.nan)
+                 for name, m in sums.items()}
         episodes = jnp.sum(out["ended"])
         metrics = ChunkMetrics(
             env_steps=state.env_steps, test_return=test.mean, test_cost=test.cost_mean,
             train_return=jnp.where(episodes > 0, jnp.sum(out["ended_return"]) / jnp.maximum(episodes, 1), jnp.nan),
             train_cost=jnp.where(episodes > 0, jnp.sum(out["ended_cost"]) / jnp.maximum(episodes, 1), jnp.nan),
-            episodes=episodes,
-            critic_loss=jnp.sum(m.critic_loss * out["trained"]) / n_trained,
-            # Per-iteration metrics are means over its updates; skipped actor updates contribute 0 to the
-            # sums, so these are means over the actor updates that ran.
-            actor_loss=jnp.where(n_actor >= 1, jnp.sum(m.actor_loss) / n_actor, jnp.nan),
-            q_mean=jnp.sum(m.q_mean * out["trained"]) / n_trained,
-            improved=jnp.where(n_actor >= 1, jnp.sum(m.improved) / n_actor, jnp.nan),
-            actor_updates=jnp.sum(m.actor_updated) * config.updates_per_iter,
-            # One reduction over the parameters per chunk: the host checks it between chunks, so divergence is
+            episodes=episodes, agent=means,
+            nonfinite={name: ((sums[name].weight > 0) & ~jnp.isfinite(v)).astype(jnp.float32)
+                       for name, v in means.items()},
+            # One reduction over the agent state per chunk: the host checks it between chunks, so divergence is
             # caught without a sync inside the chunk.
-            finite=jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
-                                      jax.tree.leaves((state.agent.actor_params, state.agent.critic_params))]))
-            .astype(jnp.float32))
+            finite=all_finite(state.agent))
         return state, metrics
 
     def final_eval(state: TrainState) -> EvalResult:
         # A key of its own (folded from the run key, which is not advanced), so that the final evaluation
         # leaves the training state untouched.
-        return evaluate(state.agent.actor_params, jax.random.fold_in(state.key, 0x5EED), config.final_eval_episodes)
+        return evaluate(state.agent, jax.random.fold_in(state.key, 0x5EED), config.final_eval_episodes)
+
+    def metric_names() -> tuple[str, ...]:
+        def names(key):
+            state = init(key, HParams())
+            return gradient_updates(state.agent, state.replay, state.hparams, key)[2]
+
+        if seed_axis is None:
+            return tuple(sorted(jax.eval_shape(names, jax.random.key(0))))
+        # The update's branches reduce over the named seed axis, so it is traced under a vmap of one seed.
+        keys = jax.random.split(jax.random.key(0), 1)
+        return tuple(sorted(jax.eval_shape(jax.vmap(names, axis_name=seed_axis), keys)))
 
     return Trainer(init=init, chunk=chunk, chunk_of=chunk_of, evaluate=evaluate, final_eval=final_eval, env=env,
-                   networks=networks, replay=replay, chunk_steps=config.eval_every)
+                   agent=agent_fns, networks=agent_fns.networks, replay=replay, chunk_steps=config.eval_every,
+                   metric_names=metric_names)
+

@@ -1,0 +1,93 @@
+"""The agent protocol that the training loops call, and the pieces every agent shares.
+
+An ``Agent`` is a few pure functions over the algorithm's own state dataclass, so a cost critic, a Lagrange
+multiplier, a safety layer's parameters or a frozen source policy are fields of that state and never new
+arguments of the loop:
+
+    init(key, hparams) -> state                                     hparams: the traced HParams
+    act(state, obs [n, O], key, noise_std) -> (action [n, A], metrics)
+    update(state, batch, weights [B], hparams, key) -> (state, metrics, priorities [B])
+
+``act`` with ``noise_std = 0`` is the deterministic policy (evaluation); the loop passes its exploration
+schedule's value when collecting. Metrics are named dicts of ``Metric``; the loop averages each over a chunk
+by its weight and writes it to metrics.csv under its own name, so a new quantity is added where it is
+computed and nowhere else.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+
+@struct.dataclass
+class Metric:
+    """One logged quantity of an update (or an action) and its weight in the chunk's mean.
+
+    The chunk reports sum(value * weight) / sum(weight) over its updates, nan where the weights sum to 0: a
+    weight of 0 marks an update where the quantity was not computed (TD3's delayed actor), so the mean is
+    over the updates where it was.
+    """
+
+    value: jax.Array
+    weight: jax.Array
+
+
+def metric(value, weight=1.0) -> Metric:
+    return Metric(value=jnp.asarray(value, jnp.float32), weight=jnp.asarray(weight, jnp.float32))
+
+
+Metrics = dict[str, Metric]
+
+
+class Agent(NamedTuple):
+    """What a training loop needs of an algorithm (module docstring)."""
+
+    init: Callable[[jax.Array, Any], Any]
+    act: Callable[[Any, jax.Array, jax.Array, jax.Array], tuple[jax.Array, Metrics]]
+    update: Callable[[Any, Any, jax.Array, Any, jax.Array], tuple[Any, Metrics, jax.Array]]
+    networks: Any  # the algorithm's networks (pure functions), for tests, benchmarks and drawing
+    # Traced learning rates and the state fields of the optimiser states that carry them
+    # (optax.inject_hyperparams), e.g. {"actor_lr": "actor_opt_state"}: what --resume --actor-lr changes.
+    learning_rates: dict[str, str]
+
+
+def make_optimizer() -> optax.GradientTransformation:
+    # inject_hyperparams puts the learning rate into the optimiser state, so it is traced (and vmappable).
+    return optax.inject_hyperparams(optax.adam)(learning_rate=1e-3)
+
+
+def init_optimizer(params, learning_rate: jax.Array):
+    """Adam's state for ``params`` with its (traced) learning rate set."""
+    opt_state = make_optimizer().init(params)
+    opt_state.hyperparams["learning_rate"] = jnp.asarray(learning_rate, jnp.float32)
+    return opt_state
+
+
+def gradient_step(loss_fn: Callable[..., tuple[jax.Array, Any]], params, opt_state, *args):
+    """One Adam step on ``loss_fn(params, *args) -> (loss, aux)``: (params, opt_state, loss, aux)."""
+    (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, *args)
+    updates, opt_state = make_optimizer().update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state, loss, aux
+
+
+def with_learning_rates(agent_state, learning_rates: dict[str, str], changes: dict[str, float]):
+    """``agent_state`` (vmapped or not) with the traced learning rates in ``changes`` set in the optimiser
+    states that carry them; names not in ``learning_rates`` are left to the caller."""
+    for name, field in learning_rates.items():
+        if name in changes:
+            opt = getattr(agent_state, field)
+            lr = jnp.full_like(opt.hyperparams["learning_rate"], changes[name])
+            agent_state = agent_state.replace(**{field: opt._replace(hyperparams={**opt.hyperparams,
+                                                                                  "learning_rate": lr})})
+    return agent_state
+
+
+def all_finite(tree) -> jax.Array:
+    """1.0 if every floating leaf of ``tree`` is finite (the NaN guard, one reduction per chunk)."""
+    leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)]
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves])).astype(jnp.float32)

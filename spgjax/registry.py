@@ -1,0 +1,69 @@
+"""One registry from an algorithm's name to what spgjax needs of it: its defaults, its family, its agent factory.
+
+The CLI's choices and help, ``config.resolve``'s per-algorithm defaults, the training loop's agent and the
+tests' parametrisations all read it, so a new algorithm is one ``Algorithm`` entry here plus its agent module.
+This module imports no JAX (the CLI rejects bad input before JAX starts); the factory is imported when a run
+is built.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from typing import Any, Callable, Literal, Mapping
+
+
+@dataclasses.dataclass(frozen=True)
+class Algorithm:
+    name: str
+    summary: str  # one line for --help: what it is and where the thesis has it
+    family: Literal["off-policy"]  # which training loop runs it
+    factory: str  # "module:function" of its agent factory, (config, obs_size, action_size, seed_axis) -> Agent
+    # Settings applied under anything the user sets explicitly (config.resolve), with their sources commented.
+    defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+
+_OFF_POLICY = "spgjax.agents.offpolicy:make_agent"
+
+# Sources: thesis Table 7.2 and Alg. 3 for DDPG (400-300 networks, action joining the critic after its first
+# layer, Adam 1e-4, batch 64); thesis 3.1.5 / Fujimoto et al. 2018 for TD3 (256-256, twin critics, delay 2,
+# smoothing 0.2 / 0.5, 3e-4). The warm-up is Table 7.2's 10,000 (the TrainConfig default) unless a table says
+# otherwise.
+ALGORITHMS: tuple[Algorithm, ...] = (
+    Algorithm("ddpg", "DDPG (thesis Alg. 3)", "off-policy", _OFF_POLICY, dict(
+        actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1, policy_delay=1,
+        target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4)),
+    Algorithm("td3", "TD3 (thesis 3.1.5)", "off-policy", _OFF_POLICY, dict(
+        actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2, policy_delay=2,
+        target_smoothing=True, batch_size=256, actor_lr=3e-4, critic_lr=3e-4)),
+    # SPG-OffGE: DDPG's networks and critic (Table 7.2: Adam 1e-4, batch 64, M = 8, sigma^2 from 1.0, gamma
+    # 0.99, 10,000 warm-up steps); expl_noise is the lambda of Alg. 5 line 4 (a = clip(mu(s) + lambda eps)).
+    Algorithm("spg", "SPG-OffGE (thesis Alg. 4-5)", "off-policy", _OFF_POLICY, dict(
+        actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1, policy_delay=1,
+        target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8, sigma2_start=1.0)),
+    # SPG+TD3 and SPGR+TD3: TD3's critic machinery with Table 7.6 (256-256, Adam 1e-4, batch 64, M = 8, sigma^2
+    # 0.7, 50,000 warm-up steps). Target smoothing off: SPG's exploration "replaces the clipped noise addition
+    # of TD3" (7.3.2). Table 7.6 lists gamma in {0.95, 0.99}: SPGR+TD3 takes 0.95, the variant Table 7.7
+    # reports; the thesis does not say which gamma its one SPG+TD3 run used, so it keeps Table 7.2's 0.99.
+    Algorithm("spg-td3", "SPG+TD3 (thesis 7.3.2)", "off-policy", _OFF_POLICY, dict(
+        actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2, policy_delay=2,
+        target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8, sigma2_start=0.7,
+        warmup_steps=50_000, gamma=0.99)),
+    Algorithm("spgr-td3", "SPGR+TD3 (thesis eq. 7.1-7.2)", "off-policy", _OFF_POLICY, dict(
+        actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2, policy_delay=2,
+        target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8, sigma2_start=0.7,
+        warmup_steps=50_000, gamma=0.95)),
+)
+REGISTRY: dict[str, Algorithm] = {a.name: a for a in ALGORITHMS}
+ALGOS: tuple[str, ...] = tuple(REGISTRY)
+
+
+def agent_factory(name: str) -> Callable[..., Any]:
+    """The agent factory of algorithm ``name`` (imports its module)."""
+    module, function = REGISTRY[name].factory.split(":")
+    return getattr(importlib.import_module(module), function)
+
+
+def make_agent(config, obs_size: int, action_size: int, seed_axis: str | None = None):
+    """The ``agents.base.Agent`` of ``config.algo``."""
+    return agent_factory(config.algo)(config, obs_size, action_size, seed_axis)
