@@ -486,6 +486,11 @@ def _history(config_path: str, config: TrainConfig, changed: dict[str, float] | 
     return {"history": history} if history else {}
 
 
+# Fields that checkpoints of older versions lack (spgjax before the cost-aware replay): a resumed run of a
+# reward-only algorithm never reads them, so the template's zeros stand in.
+OPTIONAL_FIELDS = (("replay", "data", "cost"), ("replay", "data", "constraints"))
+
+
 def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hparams, agent):
     """The checkpoint at ``step`` restored into ``template``'s structure. A run extended to more steps may have
     a larger replay buffer (its capacity is min(--buffer-size, --steps)): the checkpoint is read at the size it
@@ -497,10 +502,10 @@ def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hpa
     saved = None if shape is None else int(shape[1])
     if saved is not None and saved != config.replay_capacity:
         like = template.replace(replay=pad_capacity(template.replay, saved, shrink=True))
-        state = checkpointer.restore(like, step)
+        state = checkpointer.restore(like, step, OPTIONAL_FIELDS)
         state = state.replace(replay=pad_capacity(state.replay, config.replay_capacity))
     else:
-        state = checkpointer.restore(template, step)
+        state = checkpointer.restore(template, step, OPTIONAL_FIELDS)
     if changed_hparams:
         from spgjax.training.offpolicy import with_hparams
 
