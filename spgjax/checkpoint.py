@@ -9,6 +9,7 @@ from typing import Any, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def _orbax():
@@ -39,9 +40,11 @@ def _is_empty(x: Any) -> bool:
 
 def _fill_empty(tree: Any) -> Any:
     # Orbax refuses zero-size arrays (an MJX Data has several, e.g. `act` of a model without activations;
-    # pointgoal0 has no hazards). They hold nothing, so a scalar stands in for each on disk and the template's
-    # own empty array is put back on restore.
-    return jax.tree.map(lambda x: jnp.zeros((), x.dtype) if _is_empty(x) else x, tree)
+    # pointgoal0 has no hazards; the constraint signals of an env without any). They hold nothing, so a scalar
+    # stands in for each on disk and the template's own empty array is put back on restore. The scalar is a
+    # numpy one: orbax writes those from the first process, where a jax.Array on one device would be a
+    # host-local array, which it refuses under jax.distributed.
+    return jax.tree.map(lambda x: np.zeros((), x.dtype) if _is_empty(x) else x, tree)
 
 
 def _get(tree: Any, path: tuple[str, ...]) -> Any:
@@ -102,10 +105,13 @@ class Checkpointer:
             return restored
         like_data = _keys_to_data(like)
         # Each array is restored onto the sharding of ``like``'s (a sharded sweep's seeds stay split).
-        abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None)),
+        abstract = jax.tree.map(lambda x: x if isinstance(x, np.ndarray) else
+                                jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None)),
                                 _fill_empty(like_data))
         data = self._manager.restore(step, args=self._ocp.args.StandardRestore(abstract))
-        data = jax.tree.map(lambda d, x: jnp.zeros(x.shape, x.dtype) if _is_empty(x) else d, data, like_data)
+        # An empty leaf of ``like`` is put back as it is (keeping its sharding), or made where ``like`` is abstract.
+        data = jax.tree.map(lambda d, x: (x if isinstance(x, jax.Array) else jnp.zeros(x.shape, x.dtype))
+                            if _is_empty(x) else d, data, like_data)
         return _data_to_keys(data, like)
 
     def saved_shape(self, step: int, path: tuple[str, ...]) -> tuple[int, ...] | None:

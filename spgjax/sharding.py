@@ -118,14 +118,22 @@ def sweep_functions(trainer, hparams, seeds: Sequence[int], mesh: Mesh | None, s
     else:
         # The keys are made under jit with the seed sharding, so that they exist only where they are used
         # (also across processes under jax.distributed); each device then runs vmap over its own seeds.
-        keys_fn, init_fn = jax.jit(make_keys, out_shardings=seed_sharding(mesh)), jax.jit(shard_seeds(init_all, mesh))
+        # Outputs are placed explicitly: jit would otherwise give a zero-size leaf (an MJX Data field, the
+        # constraint signals of an env without any) a replicated sharding, which a resumed state, placed with
+        # the seed sharding like every other leaf, then disagrees with.
+        keys_fn = jax.jit(make_keys, out_shardings=seed_sharding(mesh))
+        init_fn = jax.jit(shard_seeds(init_all, mesh), out_shardings=seed_sharding(mesh))
         final_eval = shard_seeds(final_eval, mesh)
     cache: dict[int, jax.stages.Wrapped] = {}
 
     def chunk_of(env_steps: int) -> jax.stages.Wrapped:
         if env_steps not in cache:
             fn = jax.vmap(trainer.chunk_of(env_steps), axis_name=seed_axis)
-            cache[env_steps] = jax.jit(fn if mesh is None else shard_seeds(fn, mesh), donate_argnums=0)
+            if mesh is None:
+                cache[env_steps] = jax.jit(fn, donate_argnums=0)
+            else:
+                cache[env_steps] = jax.jit(shard_seeds(fn, mesh), donate_argnums=0,
+                                           in_shardings=seed_sharding(mesh), out_shardings=seed_sharding(mesh))
         return cache[env_steps]
 
     return SweepFunctions(init=lambda: init_fn(keys_fn()), chunk=chunk_of(trainer.chunk_steps),

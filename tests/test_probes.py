@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from helpers import q1, train_probe
-from spgjax import probes
+from spgjax.envs import probes
+from spgjax.registry import ALGORITHMS
 
-ALGOS = ["ddpg", "td3", "spg", "spg-td3", "spgr-td3"]
+ALGOS = [a.name for a in ALGORITHMS if a.family == "off-policy"]
 GRID = np.linspace(-1.0, 1.0, 9)[:, None]
 
 

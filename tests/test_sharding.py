@@ -65,15 +65,10 @@ def test_device_count_rule():
         seed_device_count(8, 0, 4)
 
 
-def test_sharded_sweep_equals_single_device(tmp_path):
-    single = run4(ARGS + ["--seeds", "4", "--devices", "1", "--out", str(tmp_path / "one")])
-    assert single.returncode == 0, single.stderr
-    sharded = run4(ARGS + ["--seeds", "4", "--devices", "4", "--out", str(tmp_path / "four")])
-    assert sharded.returncode == 0, sharded.stderr
-    assert_same_results(tmp_path / "four", tmp_path / "one")
-    assert '"devices": 4' in (tmp_path / "four" / "timing.json").read_text()
-    # Default: the largest device count dividing the seeds (6 seeds on 4 devices: 3).
-    default = run4(ARGS + ["--seeds", "6", "--out", str(tmp_path / "six")])
+def test_default_device_count_divides_the_seeds(tmp_path):
+    # The largest device count dividing the seeds (6 seeds on 4 devices: 3). Equality of sharded and single-device
+    # results is checked by the kill-and-resume test below, whose run is sharded 4 then 2 ways.
+    default = run4(ARGS + ["--seeds", "6", "--steps", "400", "--out", str(tmp_path / "six")])
     assert default.returncode == 0, default.stderr
     assert '"devices": 3' in (tmp_path / "six" / "timing.json").read_text()
 
@@ -89,6 +84,8 @@ def test_devices_that_do_not_divide_the_seeds_fail_cleanly(tmp_path):
 
 
 def test_kill_sharded_and_resume_on_two_devices(tmp_path):
+    """A sweep sharded over 4 devices, killed after its first checkpoint and resumed on 2, equals the same sweep
+    on one device: sharding, restoring onto another mesh and resuming change nothing beyond rounding."""
     args = TINY + ["--algo", "td3", "--steps", "3000", "--checkpoint-every", "400", "--seeds", "4"]
     full = run4(args + ["--devices", "1", "--out", str(tmp_path / "full")])
     assert full.returncode == 0, full.stderr
@@ -97,6 +94,7 @@ def test_kill_sharded_and_resume_on_two_devices(tmp_path):
     resumed = run4(["--resume", str(out), "--devices", "2", "--quiet"])
     assert resumed.returncode == 0, resumed.stderr
     assert_same_results(out, tmp_path / "full")
+    assert '"devices": 2' in (out / "timing.json").read_text()
 
 
 def test_two_processes_equal_one_device(tmp_path):
