@@ -32,7 +32,7 @@ case "$part" in
     for level in 1 2; do
       timeout $((level == 1 ? 200 : 360)) "$py" "$here/train_throughput.py" --algos td3 --envs pointgoal$level \
         --seeds 8 --num-envs 16 --updates-per-step 0.0625 --chunks 2 --eval-every 5000 \
-        --out "$out/gpu_pointgoal${level}_training.json"
+        --out "$out/gpu_throughput_pointgoal${level}.json"
     done ;;
   *) echo "pointgoal_speed.sh: error: part must be envs, training or training2, got '$part'" >&2; exit 2 ;;
 esac
