@@ -1,5 +1,7 @@
 """Small helpers shared by the tests."""
 
+import os
+
 import jax
 import jax.numpy as jnp
 
@@ -30,3 +32,12 @@ def train_probe(probe, algo, **overrides):
 def q1(trainer, state, obs, actions):
     return trainer.networks.critic_apply(state.agent.critic_params, jnp.asarray(obs, jnp.float32),
                                          jnp.asarray(actions, jnp.float32))[0]
+
+
+def child_env(xla_flags: str = "", **variables) -> dict:
+    """The environment of a run.py (or other script) process a test starts: this one's, with LLVM's optimisation
+    off in XLA's CPU backend. The tests' runs are tiny, so compiling dominates them: about 15 s instead of 23 s
+    for a two-seed TD3 chunk (2-core CPU). The program's operations are the same, and every comparison a test
+    makes is between processes run alike."""
+    flags = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0", xla_flags) if f)
+    return dict(os.environ, XLA_FLAGS=flags, **variables)

@@ -10,6 +10,8 @@ import time
 
 import pytest
 
+from helpers import child_env
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN = [sys.executable, os.path.join(ROOT, "experiments", "run.py")]
 TINY = ["--env", "inverted_pendulum", "--eval-every", "200", "--warmup-steps", "200", "--batch-size", "32",
@@ -17,14 +19,15 @@ TINY = ["--env", "inverted_pendulum", "--eval-every", "200", "--warmup-steps", "
         "--final-eval-episodes", "3", "--quiet"]
 
 
-def run(args, **kw):
-    return subprocess.run(RUN + args, capture_output=True, text=True, cwd=ROOT, **kw)
+def run(args, env=None, **kw):
+    return subprocess.run(RUN + args, capture_output=True, text=True, cwd=ROOT, env=env or child_env(), **kw)
 
 
 def kill_at_checkpoint(args, out, step, env=None):
     """Start run.py with ``args`` and SIGKILL it (no clean-up) as soon as checkpoint ``step`` in ``out`` is
     complete; asserts the run had not finished by then."""
-    proc = subprocess.Popen(RUN + args, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(RUN + args, cwd=ROOT, env=env or child_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
     while time.time() < deadline and not (out / "checkpoints" / str(step)).exists():
         time.sleep(0.05)
@@ -135,7 +138,7 @@ def test_outputs_extension_and_determinism(tmp_path):
 
 
 def test_kill_and_resume_gives_identical_results(tmp_path):
-    args = TINY + ["--steps", "3000", "--checkpoint-every", "400", "--algo", "td3", "--seeds", "2"]
+    args = TINY + ["--steps", "1600", "--checkpoint-every", "400", "--algo", "td3", "--seeds", "2"]
     full = run(args + ["--out", str(tmp_path / "full")])
     assert full.returncode == 0, full.stderr
 

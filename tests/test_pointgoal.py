@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import spgjax.envs  # noqa: F401 - registers the PointGoal envs with brax
+from helpers import child_env
 from spgjax.envs import pointgoal as pg
 from spgjax.checkpoint import Checkpointer
 from spgjax.config import POINTGOAL_ENVS
@@ -266,7 +267,7 @@ def test_cli_trains_pointgoal_and_logs_cost(tmp_path):
             "--batch-size", "32", "--actor-hidden", "32", "32", "--critic-hidden", "32", "32", "--episode-length",
             "150", "--final-eval-episodes", "2", "--quiet", "--out", str(out)]
     result = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "run.py")] + args,
-                            capture_output=True, text=True, cwd=ROOT)
+                            capture_output=True, text=True, cwd=ROOT, env=child_env())
     assert result.returncode == 0, result.stderr
     header = (out / "metrics.csv").read_text().splitlines()[0].split(",")
     assert header[:5] == ["step", "seed", "test_return", "test_cost", "train_return"] and "train_cost" in header
@@ -278,14 +279,14 @@ def test_cli_trains_pointgoal_and_logs_cost(tmp_path):
     draw = [sys.executable, os.path.join(ROOT, "experiments", "draw_pointgoal.py")]
     png = tmp_path / "trained.png"
     result = subprocess.run(draw + ["--run", str(out), "--steps", "60", "--out", str(png)], capture_output=True,
-                            text=True, cwd=ROOT)
+                            text=True, cwd=ROOT, env=child_env())
     assert result.returncode == 0, result.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     for bad, needle in ((["--env", "pointgoal7"], "pointgoal7"), (["--policy", "fast"], "fast"),
                         (["--steps", "0"], "--steps"), (["--run", str(tmp_path / "nope")], "nope"),
                         (["--out", str(png)], "already exists")):
         result = subprocess.run(draw + bad + ([] if "--out" in bad else ["--out", str(tmp_path / "bad.png")]),
-                                capture_output=True, text=True, cwd=ROOT)
+                                capture_output=True, text=True, cwd=ROOT, env=child_env())
         assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
         assert needle in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "bad.png").exists()

@@ -9,11 +9,13 @@ import time
 
 import pytest
 
+from helpers import child_env
 from test_cli import ROOT, RUN, TINY, _table, run
 
 
 def _start(args):
-    return subprocess.Popen(RUN + args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(RUN + args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=child_env())
 
 
 def _wait_for(predicate, proc, timeout=300):
@@ -57,7 +59,7 @@ def test_divergence_stops_with_one_line_and_a_good_checkpoint(tmp_path):
     out = tmp_path / "run"
     # Updates start at step 201, so the checkpoint at 200 holds no update at the absurd learning rate; the
     # chunk after it diverges (critic loss inf at step 400 on a 2-core CPU).
-    result = run(TINY + ["--algo", "ddpg", "--steps", "2000", "--checkpoint-every", "200", "--actor-lr", "1e6",
+    result = run(TINY + ["--algo", "ddpg", "--steps", "1000", "--checkpoint-every", "200", "--actor-lr", "1e6",
                          "--critic-lr", "1e6", "--warmup-steps", "201", "--out", str(out)])
     assert result.returncode == 3, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.startswith("run.py: error")]
@@ -69,12 +71,12 @@ def test_divergence_stops_with_one_line_and_a_good_checkpoint(tmp_path):
     resumed = run(["--resume", str(out), "--actor-lr", "1e-3", "--critic-lr", "1e-3", "--quiet"])
     assert resumed.returncode == 0, resumed.stderr
     summary = json.loads((out / "summary.json").read_text(), parse_constant=lambda c: pytest.fail(c))
-    assert summary["steps"] == 2000
+    assert summary["steps"] == 1000
     config = json.loads((out / "config.json").read_text())
     assert config["hparams"]["actor_lr"] == 1e-3 and config["history"] == [{"hparams": {"actor_lr": 1e-3,
                                                                                         "critic_lr": 1e-3}}]
     rows = _table(out / "metrics.csv")
-    assert [int(r["step"]) for r in rows] == list(range(200, 2001, 200))
+    assert [int(r["step"]) for r in rows] == list(range(200, 1001, 200))
     assert all(math.isfinite(float(r["critic_loss"])) for r in rows if int(r["step"]) > good)
 
 

@@ -10,11 +10,12 @@ import subprocess
 import numpy as np
 import pytest
 
+from helpers import child_env
 from spgjax.config import ConfigError
 from spgjax.sharding import seed_device_count
 from test_cli import RUN, ROOT, TINY, _table, kill_at_checkpoint
 
-FOUR_DEVICES = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+FOUR_DEVICES = child_env("--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
 ARGS = TINY + ["--algo", "td3", "--steps", "600"]
 
 
@@ -86,7 +87,7 @@ def test_devices_that_do_not_divide_the_seeds_fail_cleanly(tmp_path):
 def test_kill_sharded_and_resume_on_two_devices(tmp_path):
     """A sweep sharded over 4 devices, killed after its first checkpoint and resumed on 2, equals the same sweep
     on one device: sharding, restoring onto another mesh and resuming change nothing beyond rounding."""
-    args = TINY + ["--algo", "td3", "--steps", "3000", "--checkpoint-every", "400", "--seeds", "4"]
+    args = TINY + ["--algo", "td3", "--steps", "1600", "--checkpoint-every", "400", "--seeds", "4"]
     full = run4(args + ["--devices", "1", "--out", str(tmp_path / "full")])
     assert full.returncode == 0, full.stderr
     out = tmp_path / "killed"
@@ -100,8 +101,8 @@ def test_kill_sharded_and_resume_on_two_devices(tmp_path):
 def test_two_processes_equal_one_device(tmp_path):
     """jax.distributed on one machine: 2 processes x 2 CPU devices (gloo between them) give the single-device
     sweep's results; only process 0 writes the files."""
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
-               JAX_CPU_COLLECTIVES_IMPLEMENTATION="gloo")
+    env = child_env("--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
+                    JAX_CPU_COLLECTIVES_IMPLEMENTATION="gloo")
     import socket
 
     with socket.socket() as s:  # a free port for the coordinator
