@@ -46,15 +46,16 @@ def test_termination_at_the_time_limit_counts_as_termination():
 
 def test_brax_reset_draws_fresh_random_states():
     env = make_env("hopper", "spring")
-    state = env.reset(jax.random.key(0), 3)
+    state = jax.jit(env.reset, static_argnums=1)(jax.random.key(0), 3)
     obs = np.asarray(state.core.obs)
     assert not np.allclose(obs[0], obs[1])
     # Reset after an episode end draws a new random state, not a cached one: force ends with a 1-step limit.
     env1 = make_env("hopper", "spring", episode_length=1)
-    s = env1.reset(jax.random.key(0), 2)
+    s = jax.jit(env1.reset, static_argnums=1)(jax.random.key(0), 2)
+    step = jax.jit(env1.step)  # one compilation: stepped op by op, brax's step took most of a minute
     firsts = []
     for i in range(3):
-        s, out = env1.step(s, jnp.zeros((2, env1.action_size)), jax.random.key(i + 7))
+        s, out = step(s, jnp.zeros((2, env1.action_size)), jax.random.key(i + 7))
         assert np.all(out.truncated == 1.0)
         firsts.append(np.asarray(s.core.obs))
     assert not np.allclose(firsts[0], firsts[1]) and not np.allclose(firsts[1], firsts[2])
