@@ -15,11 +15,12 @@ import types
 import typing
 from typing import Any
 
-from spgjax.config import ALGO_DEFAULTS, BACKENDS, ENVS, HParams, TrainConfig
+from spgjax.config import ALGO_DEFAULTS, BACKENDS, COST_SIGNALS, ENVS, HParams, TrainConfig
 from spgjax.registry import ALGORITHMS
 
 # Fields whose valid values are listed in --help (the Literal fields list theirs in the metavar).
-CHOICES = {"env": ENVS, "backend": BACKENDS, "algo": tuple(f"{a.name} ({a.summary})" for a in ALGORITHMS)}
+CHOICES = {"env": ENVS, "backend": BACKENDS, "cost_signal": COST_SIGNALS,
+           "algo": tuple(f"{a.name} ({a.summary})" for a in ALGORITHMS)}
 
 
 def field_docs(cls: type) -> dict[str, str]:

@@ -17,7 +17,7 @@ import dataclasses
 import math
 from typing import Any, Literal
 
-from spgjax.registry import ALGORITHMS, ALGOS
+from spgjax.registry import ALGORITHMS, ALGOS, REGISTRY
 
 # Kept here (not derived from brax's registry) so that bad input is rejected without importing brax.
 BRAX_ENVS: tuple[str, ...] = (
@@ -27,6 +27,11 @@ BRAX_ENVS: tuple[str, ...] = (
 # spgjax's own constrained tasks (spgjax/envs/pointgoal.py), registered with brax when spgjax is imported.
 POINTGOAL_ENVS: tuple[str, ...] = ("pointgoal0", "pointgoal1", "pointgoal2")
 ENVS: tuple[str, ...] = BRAX_ENVS + POINTGOAL_ENVS
+# The continuous constraint signals PointGoal logs beside its cost indicator (spgjax/envs/pointgoal.py reads
+# them from here): hazard penetration, vase contacts, vase displacement and vase speed.
+POINTGOAL_CONSTRAINTS: tuple[str, ...] = ("cost_hazards", "cost_vases_contact", "cost_vases_displace",
+                                          "cost_vases_velocity")
+COST_SIGNALS: tuple[str, ...] = ("indicator", "mean") + POINTGOAL_CONSTRAINTS
 # brax implements swimmer (fluid drag) on the generalized pipeline only.
 ONLY_GENERALIZED: tuple[str, ...] = ("swimmer",)
 BACKENDS: tuple[str, ...] = ("auto", "spring", "positional", "generalized", "mjx")
@@ -84,6 +89,16 @@ class HParams:
     """SPG search: gradient updates over which sigma^2 decays linearly to --sigma2-end (0: the run's number of gradient updates, so it anneals "over the course of training", chapter 4; a preset's table value, 6,000,000 in Tables 7.3, 7.5, 7.6, applies where the run has that many updates)."""
     spgr_alpha: float = 2.5
     """SPGR+TD3: alpha of eq. 7.2, lambda = alpha / mean |Q| (Table 7.6: 2.5)."""
+    cost_gamma: float = 0.99
+    """Cost critic: discount gamma_c of its target y_c = c + gamma_c (1 - d) Q^c'(s', mu'(s')) (the Lagrangian baselines: 0.99)."""
+    cost_critic_lr: float = 1e-3
+    """Cost critic: Adam learning rate (OmniSafe's off-policy Lagrangian methods: 1e-3)."""
+    cost_limit: float = 25.0
+    """Budget d on the episode sum of the cost indicator (Safety Gym's 25 per 1000-step episode); the Lagrange multiplier rises while the recent episode cost exceeds it. summary.json also reports the fraction of final-evaluation episodes within it."""
+    lambda_init: float = 0.0
+    """Lagrangian methods: the multiplier's initial value (OmniSafe's TD3-Lag and DDPG-Lag on PointGoal: 0)."""
+    lambda_lr: float = 5e-7
+    """Lagrangian methods: Adam learning rate of the multiplier, stepped once per environment step after the warm-up on the loss -lambda (J_c - d), J_c the mean cost of the last 10 finished training episodes (OmniSafe's PointGoal1 setting: 5e-7)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,6 +151,8 @@ class TrainConfig:
     """SPG search with twin critics: score candidates by Q1 or by min(Q1, Q2)."""
     spgr_normalizer: Literal["q_astar", "q_mu"] = "q_astar"
     """SPGR+TD3: lambda's normaliser, mean |Q(s, a*)| (eq. 7.2) or mean |Q(s, mu(s))| (TD3+BC, the reference code)."""
+    cost_signal: str = "indicator"
+    """Cost critic: what it is trained on, the cost indicator (indicator), the mean of the env's constraint signals (mean), or one of them by name (cost_hazards, cost_vases_contact, cost_vases_displace, cost_vases_velocity)."""
     per: bool = False
     """Prioritised replay (thesis chapter 4, Table 7.3): sample transition i with P(i) = p_i^alpha / sum p^alpha."""
     per_alpha: float = 0.6
@@ -200,6 +217,12 @@ class TrainConfig:
         if self.backend not in BACKENDS:
             raise ConfigError(f"unknown --backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
         resolve_backend(self.env, self.backend)
+        algorithm = REGISTRY[self.algo]
+        if algorithm.needs_cost and self.env not in POINTGOAL_ENVS:
+            raise ConfigError(f"--algo {self.algo} learns from costs, and --env {self.env} has none; valid: "
+                              f"{', '.join(POINTGOAL_ENVS)}")
+        if self.cost_signal not in COST_SIGNALS:
+            raise ConfigError(f"unknown --cost-signal {self.cost_signal!r}; valid: {', '.join(COST_SIGNALS)}")
         for name, valid in (("search", SEARCH_MODES), ("search_critic", ("q1", "min")),
                             ("spgr_normalizer", ("q_astar", "q_mu"))):
             if getattr(self, name) not in valid:
@@ -268,6 +291,14 @@ def validate_hparams(hp: HParams) -> HParams:
         raise ConfigError(f"--sigma2-end must be in (0, --sigma2-start], got {hp.sigma2_end} and {hp.sigma2_start}")
     if not hp.spgr_alpha > 0:
         raise ConfigError(f"--spgr-alpha must be positive, got {hp.spgr_alpha}")
+    if not 0 <= hp.cost_gamma < 1:
+        raise ConfigError(f"--cost-gamma must be in [0, 1), got {hp.cost_gamma}")
+    for name in ("cost_critic_lr", "lambda_lr"):
+        if not getattr(hp, name) > 0:
+            raise ConfigError(f"--{_flag(name)} must be positive, got {getattr(hp, name)}")
+    for name in ("cost_limit", "lambda_init"):
+        if not getattr(hp, name) >= 0:
+            raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(hp, name)}")
     for name in ("sigma2_decay_steps", "expl_decay_steps"):
         if not getattr(hp, name) >= 0:
             raise ConfigError(f"--{_flag(name)} must be >= 0 (0: the length of the run), got {getattr(hp, name)}")

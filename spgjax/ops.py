@@ -14,6 +14,8 @@ def td_target(reward: jax.Array, terminated: jax.Array, gamma: jax.Array, next_q
         y = r + gamma (1 - d) Q'(s', a')
 
     ``d`` is termination only: a time-limit truncation keeps d = 0, so the target bootstraps through it.
+    A cost critic's target, y_c = c + gamma_c (1 - d) Q^c'(s', mu'(s')) (thesis 5.4.2.1), is this op with the
+    cost signal as r and gamma_c as gamma.
     The result carries no gradient.
     """
     chex.assert_rank([reward, terminated, gamma, next_q], 0)
@@ -100,3 +102,24 @@ def spgr_actor_loss(q_policy: jax.Array, q_normaliser: jax.Array, policy_actions
     chex.assert_rank([q_policy, q_normaliser], 1)
     lam = spgr_lambda(alpha, q_normaliser)
     return -lam * jnp.mean(q_policy) + spg_regression_loss(policy_actions, target_actions)
+
+
+def lagrangian_actor_loss(q_policy: jax.Array, qc_policy: jax.Array, multiplier: jax.Array) -> jax.Array:
+    """The Lagrangian actor objective over a batch (OmniSafe's DDPGLag / TD3Lag form):
+
+        L = 1/B sum_i (-Q(s_i, mu(s_i)) + lambda Q^c(s_i, mu(s_i))) / (1 + lambda)
+
+    Dividing by 1 + lambda keeps the gradient's scale bounded as lambda grows (the reward term's weight falls
+    to 1 / (1 + lambda), the cost's rises to lambda / (1 + lambda) < 1). lambda carries no gradient.
+    """
+    chex.assert_rank([q_policy, qc_policy], 1)
+    chex.assert_rank(multiplier, 0)
+    multiplier = jax.lax.stop_gradient(multiplier)
+    return jnp.mean(-q_policy + multiplier * qc_policy) / (1.0 + multiplier)
+
+
+def multiplier_loss(multiplier: jax.Array, episode_cost: jax.Array, cost_limit: jax.Array) -> jax.Array:
+    """The Lagrange multiplier's loss, -lambda (J_c - d): descending it raises lambda while the recent episode
+    cost J_c exceeds the budget d and lowers it below (the caller clamps lambda at 0). J_c carries no gradient."""
+    chex.assert_rank([multiplier, episode_cost, cost_limit], 0)
+    return -multiplier * jax.lax.stop_gradient(episode_cost - cost_limit)

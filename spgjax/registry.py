@@ -18,24 +18,26 @@ class Algorithm:
     name: str
     summary: str  # one line for --help: what it is and where the thesis has it
     family: Literal["off-policy"]  # which training loop runs it
-    factory: str  # "module:function" of its agent factory, (config, obs_size, action_size, seed_axis) -> Agent
+    factory: str  # "module:function" of its agent factory, (config, env, seed_axis) -> Agent
     # Settings applied under anything the user sets explicitly (config.resolve), with their sources commented.
     defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    needs_cost: bool = False  # it learns from the env's costs (a constrained env only)
 
 
 _OFF_POLICY = "spgjax.agents.offpolicy:make_agent"
+_LAGRANGIAN = "spgjax.agents.lagrangian:make_agent"
 
 # Sources: thesis Table 7.2 and Alg. 3 for DDPG (400-300 networks, action joining the critic after its first
 # layer, Adam 1e-4, batch 64); thesis 3.1.5 / Fujimoto et al. 2018 for TD3 (256-256, twin critics, delay 2,
 # smoothing 0.2 / 0.5, 3e-4). The warm-up is Table 7.2's 10,000 (the TrainConfig default) unless a table says
 # otherwise.
+_DDPG = dict(actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1, policy_delay=1,
+             target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4)
+_TD3 = dict(actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2, policy_delay=2,
+            target_smoothing=True, batch_size=256, actor_lr=3e-4, critic_lr=3e-4)
 ALGORITHMS: tuple[Algorithm, ...] = (
-    Algorithm("ddpg", "DDPG (thesis Alg. 3)", "off-policy", _OFF_POLICY, dict(
-        actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1, policy_delay=1,
-        target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4)),
-    Algorithm("td3", "TD3 (thesis 3.1.5)", "off-policy", _OFF_POLICY, dict(
-        actor_hidden=(256, 256), critic_hidden=(256, 256), critic_action_layer=0, num_critics=2, policy_delay=2,
-        target_smoothing=True, batch_size=256, actor_lr=3e-4, critic_lr=3e-4)),
+    Algorithm("ddpg", "DDPG (thesis Alg. 3)", "off-policy", _OFF_POLICY, _DDPG),
+    Algorithm("td3", "TD3 (thesis 3.1.5)", "off-policy", _OFF_POLICY, _TD3),
     # SPG-OffGE: DDPG's networks and critic (Table 7.2: Adam 1e-4, batch 64, M = 8, sigma^2 from 1.0, gamma
     # 0.99, 10,000 warm-up steps); expl_noise is the lambda of Alg. 5 line 4 (a = clip(mu(s) + lambda eps)).
     Algorithm("spg", "SPG-OffGE (thesis Alg. 4-5)", "off-policy", _OFF_POLICY, dict(
@@ -54,6 +56,14 @@ ALGORITHMS: tuple[Algorithm, ...] = (
         target_smoothing=False, batch_size=64, actor_lr=1e-4, critic_lr=1e-4, spg_samples=8, sigma2_start=0.7,
         warmup_steps=50_000, gamma=0.95)),
 )
+ALGORITHMS += (
+    # The field's off-policy safe baselines (OmniSafe's DDPGLag and TD3Lag; not in the thesis): the reward
+    # algorithm's networks and settings, a cost critic with gamma_c 0.99, and a Lagrange multiplier.
+    Algorithm("ddpg-lag", "DDPG-Lag (DDPG with a cost critic and a Lagrange multiplier; OmniSafe)", "off-policy",
+              _LAGRANGIAN, _DDPG, needs_cost=True),
+    Algorithm("td3-lag", "TD3-Lag (TD3 with a cost critic and a Lagrange multiplier; OmniSafe)", "off-policy",
+              _LAGRANGIAN, _TD3, needs_cost=True),
+)
 REGISTRY: dict[str, Algorithm] = {a.name: a for a in ALGORITHMS}
 ALGOS: tuple[str, ...] = tuple(REGISTRY)
 
@@ -64,6 +74,6 @@ def agent_factory(name: str) -> Callable[..., Any]:
     return getattr(importlib.import_module(module), function)
 
 
-def make_agent(config, obs_size: int, action_size: int, seed_axis: str | None = None):
-    """The ``agents.base.Agent`` of ``config.algo``."""
-    return agent_factory(config.algo)(config, obs_size, action_size, seed_axis)
+def make_agent(config, env, seed_axis: str | None = None):
+    """The ``agents.base.Agent`` of ``config.algo`` for ``env`` (a ``spgjax.envs.VecEnv``)."""
+    return agent_factory(config.algo)(config, env, seed_axis)

@@ -447,7 +447,8 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         if checkpointer.latest_step() != config.steps:
             _in_worker(lambda: checkpointer.save(config.steps, state))
         checkpointer.close()
-        log(_write_summary(config, trainer, sweep, state, seeds, rows, out, gather, compile_s, t_start, num_devices))
+        log(_write_summary(config, hparams, trainer, sweep, state, seeds, rows, out, gather, compile_s, t_start,
+                           num_devices))
         return 0
     checkpointer.close()
     if stop.requested:
@@ -513,7 +514,7 @@ def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hpa
     return state
 
 
-def _write_summary(config, trainer, sweep, state, seeds, rows, out, gather, compile_s, t_start, num_devices):
+def _write_summary(config, hparams, trainer, sweep, state, seeds, rows, out, gather, compile_s, t_start, num_devices):
     import jax
     import numpy as np
 
@@ -524,7 +525,8 @@ def _write_summary(config, trainer, sweep, state, seeds, rows, out, gather, comp
     if trainer.env.has_cost:  # episode cost (the summed cost indicator) beside the return
         for i, p in enumerate(per_seed):
             p.update(cost_mean=float(result.cost_mean[i]), cost_max=float(np.max(result.costs[i])),
-                     costs=[float(c) for c in result.costs[i]])
+                     costs=[float(c) for c in result.costs[i]],
+                     within_cost_limit=float(np.mean(result.costs[i] <= hparams.cost_limit)))
     means = np.asarray([p["mean"] for p in per_seed])
     summary = {
         "algo": config.algo, "env": config.env, "steps": config.steps,
@@ -537,7 +539,9 @@ def _write_summary(config, trainer, sweep, state, seeds, rows, out, gather, comp
     }
     if trainer.env.has_cost:
         costs = np.asarray([p["cost_mean"] for p in per_seed])
-        summary["final_eval"]["across_seeds"].update(cost_mean=float(costs.mean()), cost_std=float(costs.std()))
+        summary["final_eval"]["across_seeds"].update(
+            cost_mean=float(costs.mean()), cost_std=float(costs.std()), cost_limit=hparams.cost_limit,
+            within_cost_limit=float(np.mean([p["within_cost_limit"] for p in per_seed])))
         summary["last_test_cost"] = {str(r["seed"]): float(r["test_cost"]) for r in rows
                                      if int(r["step"]) == config.steps}
     summary, non_finite = strict_json(summary)

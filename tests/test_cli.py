@@ -51,6 +51,9 @@ def kill_at_checkpoint(args, out, step, env=None):
     (["--env", "swimmer", "--backend", "spring"], "generalized"),
     (["--resume", "/nonexistent/run"], "/nonexistent/run"),
     (["--no-such-flag"], "--no-such-flag"),
+    (["--algo", "td3-lag", "--env", "halfcheetah"], "has none"),
+    (["--algo", "ddpg-lag", "--env", "pointgoal1", "--cost-limit", "-1"], "--cost-limit"),
+    (["--algo", "td3-lag", "--env", "pointgoal1", "--cost-signal", "vase"], "vase"),
 ])
 def test_bad_input_one_line_exit_2(args, needle, tmp_path):
     out = tmp_path / "out"

@@ -7,9 +7,12 @@ arguments of the loop:
     init(key, hparams) -> state                                     hparams: the traced HParams
     act(state, obs [n, O], key, noise_std) -> (action [n, A], metrics)
     update(state, batch, weights [B], hparams, key) -> (state, metrics, priorities [B])
+    observe(state, episodes, hparams, trained) -> (state, metrics)     optional: after every env step
 
-``act`` with ``noise_std = 0`` is the deterministic policy (evaluation); the loop passes its exploration
-schedule's value when collecting. Metrics are named dicts of ``Metric``; the loop averages each over a chunk
+``act`` without a key is the deterministic policy (evaluation); the loop passes a key and its exploration
+schedule's value when collecting. ``observe`` sees the training episodes that ended at each env step
+(``EndedEpisodes``) and whether the warm-up is over: what a Lagrange multiplier, updated from the recent
+episode cost, needs. Metrics are named dicts of ``Metric``; the loop averages each over a chunk
 by its weight and writes it to metrics.csv under its own name, so a new quantity is added where it is
 computed and nowhere else.
 """
@@ -54,6 +57,15 @@ class Agent(NamedTuple):
     # Traced learning rates and the state fields of the optimiser states that carry them
     # (optax.inject_hyperparams), e.g. {"actor_lr": "actor_opt_state"}: what --resume --actor-lr changes.
     learning_rates: dict[str, str]
+    observe: Callable[[Any, "EndedEpisodes", Any, jax.Array], tuple[Any, Metrics]] | None = None
+
+
+class EndedEpisodes(NamedTuple):
+    """The training episodes of one vectorised env step, [n] each: which ended, and their return and cost."""
+
+    ended: jax.Array  # float32: 1.0 where an episode ended at this step
+    episode_return: jax.Array  # valid where ended
+    episode_cost: jax.Array  # the episode's summed cost indicator, valid where ended
 
 
 def make_optimizer() -> optax.GradientTransformation:
@@ -77,14 +89,28 @@ def gradient_step(loss_fn: Callable[..., tuple[jax.Array, Any]], params, opt_sta
 
 def with_learning_rates(agent_state, learning_rates: dict[str, str], changes: dict[str, float]):
     """``agent_state`` (vmapped or not) with the traced learning rates in ``changes`` set in the optimiser
-    states that carry them; names not in ``learning_rates`` are left to the caller."""
-    for name, field in learning_rates.items():
+    states that carry them (``learning_rates``: name -> the field's dotted path in the state, e.g.
+    "cost_critic.opt_state"); names not in ``learning_rates`` are left to the caller."""
+    for name, path in learning_rates.items():
         if name in changes:
-            opt = getattr(agent_state, field)
+            opt = get_path(agent_state, path)
             lr = jnp.full_like(opt.hyperparams["learning_rate"], changes[name])
-            agent_state = agent_state.replace(**{field: opt._replace(hyperparams={**opt.hyperparams,
-                                                                                  "learning_rate": lr})})
+            agent_state = set_path(agent_state, path, opt._replace(hyperparams={**opt.hyperparams,
+                                                                                "learning_rate": lr}))
     return agent_state
+
+
+def get_path(tree, path: str):
+    """The field at a dotted path of nested dataclasses ("agent.actor_opt_state")."""
+    for name in path.split("."):
+        tree = getattr(tree, name)
+    return tree
+
+
+def set_path(tree, path: str, value):
+    """``tree`` with the field at a dotted path replaced (``.replace`` at every level)."""
+    head, _, rest = path.partition(".")
+    return tree.replace(**{head: set_path(getattr(tree, head), rest, value) if rest else value})
 
 
 def all_finite(tree) -> jax.Array:

@@ -35,10 +35,11 @@ class AgentState:
     num_updates: jax.Array  # int32: critic updates done so far
 
 
-# actor_loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key)
+# actor_loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context)
 #   -> (loss, improved_fraction). critic_params is the critic after this update's critic step (DDPG and TD3
 #   differentiate through it); search_critic_params is the critic before it (SPG's Alg. 5 runs the search,
-#   line 13, before the critic step, line 16).
+#   line 13, before the critic step, line 16). context: what an algorithm built on this update passes to its
+#   own actor loss (the Lagrangian methods: the cost critic and the multiplier); None otherwise.
 ActorLoss = Callable[..., tuple[jax.Array, jax.Array]]
 
 
@@ -67,8 +68,8 @@ def init_agent(key: jax.Array, networks: Networks, actor_lr: jax.Array, critic_l
 def dpg_actor_loss(networks: Networks) -> ActorLoss:
     """Deterministic policy gradient: maximise Q_1(s, mu(s)) (DDPG Alg. 3 line 14; TD3 uses Q_1 too)."""
 
-    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key):
-        del search_critic_params, hparams, num_updates, key
+    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context):
+        del search_critic_params, hparams, num_updates, key, context
         actions = networks.actor_apply(actor_params, batch.obs)
         q1 = networks.q1_apply(critic_params, batch.obs, actions)
         return -jnp.mean(q1), jnp.float32(jnp.nan)
@@ -109,7 +110,8 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
     the search found nothing better have a* = mu(s) and contribute no regression gradient.
     """
 
-    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key):
+    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context):
+        del context
         policy = networks.actor_apply(actor_params, batch.obs)  # [B, A]
         sigma2 = linear_schedule(hparams.sigma2_start, hparams.sigma2_end, hparams.sigma2_decay_steps,
                                  num_updates.astype(jnp.float32))
@@ -149,10 +151,21 @@ def make_spec(config: TrainConfig, networks: Networks) -> AlgoSpec:
     raise ValueError(f"unknown algo {algo!r}")
 
 
+def target_action(networks: Networks, spec: AlgoSpec, agent: AgentState, batch: Transition, hparams,
+                  key: jax.Array) -> jax.Array:
+    """mu'(s') of a batch, with TD3's smoothing noise where ``spec.target_smoothing``."""
+    next_action = networks.actor_apply(agent.target_actor_params, batch.next_obs)
+    noise = jax.random.normal(key, next_action.shape)
+    noise_scale = hparams.target_noise if spec.target_smoothing else jnp.float32(0.0)
+    return jax.vmap(ops.smoothed_target_action, in_axes=(0, 0, None, None))(
+        next_action, noise, noise_scale, hparams.target_noise_clip)
+
+
 def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None):
     """One gradient update: critic regression every call, actor and targets every ``policy_delay``-th.
 
-    Returns ``update(agent, batch, weights, hparams, key) -> (agent, metrics, priorities)``: metrics
+    Returns ``update(agent, batch, weights, hparams, key, context=None) -> (agent, metrics, priorities)``
+    (``context`` goes to the actor loss unchanged): metrics
     critic_loss and q_mean (the first critic's mean Q on the batch) every update; actor_loss, and for SPG's
     search the fraction of rows it improved (``improved``), weighted by whether the actor was updated.
 
@@ -162,11 +175,7 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
     """
 
     def critic_targets(agent: AgentState, batch: Transition, hparams, key: jax.Array) -> jax.Array:
-        next_action = networks.actor_apply(agent.target_actor_params, batch.next_obs)
-        noise = jax.random.normal(key, next_action.shape)
-        noise_scale = hparams.target_noise if spec.target_smoothing else jnp.float32(0.0)
-        next_action = jax.vmap(ops.smoothed_target_action, in_axes=(0, 0, None, None))(
-            next_action, noise, noise_scale, hparams.target_noise_clip)
+        next_action = target_action(networks, spec, agent, batch, hparams, key)
         next_qs = networks.critic_apply(agent.target_critic_params, batch.next_obs, next_action)  # [C, B]
         next_q = jax.vmap(ops.clipped_double_q, in_axes=1)(next_qs)
         return jax.vmap(ops.td_target, in_axes=(0, 0, None, 0))(
@@ -179,7 +188,7 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
         loss = jnp.sum(jnp.mean(weights[None] * jnp.square(td_errors), axis=1))
         return loss, (td_errors, qs)
 
-    def update(agent: AgentState, batch: Transition, weights: jax.Array, hparams, key: jax.Array):
+    def update(agent: AgentState, batch: Transition, weights: jax.Array, hparams, key: jax.Array, context=None):
         target_key, actor_key = jax.random.split(key)
         search_critic_params, num_updates = agent.critic_params, agent.num_updates
         targets = critic_targets(agent, batch, hparams, target_key)
@@ -191,7 +200,7 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
         def actor_step(agent: AgentState):
             actor_params, actor_opt_state, a_loss, improved = gradient_step(
                 spec.actor_loss, agent.actor_params, agent.actor_opt_state, agent.critic_params,
-                search_critic_params, batch, hparams, num_updates, actor_key)
+                search_critic_params, batch, hparams, num_updates, actor_key, context)
             agent = agent.replace(
                 actor_params=actor_params, actor_opt_state=actor_opt_state,
                 target_actor_params=ops.polyak(actor_params, agent.target_actor_params, hparams.tau),
@@ -227,22 +236,27 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
     return update
 
 
-def make_agent(config: TrainConfig, obs_size: int, action_size: int, seed_axis: str | None = None) -> Agent:
-    """``config.algo`` (one of the deterministic actor-critic family) as an ``Agent``."""
-    networks = make_networks(obs_size, action_size, config.actor_hidden, config.critic_hidden,
+def gaussian_act(networks: Networks):
+    """The family's ``act``: mu(s), or clip(mu(s) + noise_std eps, -1, 1) with eps ~ N(0, I) drawn from ``key``
+    (Gaussian exploration: DDPG Alg. 3 line 8, SPG's lambda of Alg. 5 line 4)."""
+
+    def act(agent: AgentState, obs: jax.Array, key: jax.Array | None = None, noise_std=None):
+        action = networks.actor_apply(agent.actor_params, obs)
+        if key is not None:
+            action = jnp.clip(action + noise_std * jax.random.normal(key, action.shape), -1, 1)
+        return action, {}
+
+    return act
+
+
+def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
+    """``config.algo`` (one of the deterministic actor-critic family) as an ``Agent`` for ``env`` (a VecEnv)."""
+    networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
                              config.critic_action_layer, config.num_critics)
     update = make_update(make_spec(config, networks), networks, seed_axis)
 
     def init(key: jax.Array, hparams) -> AgentState:
         return init_agent(key, networks, hparams.actor_lr, hparams.critic_lr)
 
-    def act(agent: AgentState, obs: jax.Array, key: jax.Array | None = None, noise_std=None):
-        """mu(s), or clip(mu(s) + noise_std eps, -1, 1) with eps ~ N(0, I) drawn from ``key`` (Gaussian
-        exploration: DDPG Alg. 3 line 8, SPG's lambda of Alg. 5 line 4)."""
-        action = networks.actor_apply(agent.actor_params, obs)
-        if key is not None:
-            action = jnp.clip(action + noise_std * jax.random.normal(key, action.shape), -1, 1)
-        return action, {}
-
-    return Agent(init=init, act=act, update=update, networks=networks,
+    return Agent(init=init, act=gaussian_act(networks), update=update, networks=networks,
                  learning_rates={"actor_lr": "actor_opt_state", "critic_lr": "critic_opt_state"})

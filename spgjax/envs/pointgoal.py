@@ -48,8 +48,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from spgjax.config import POINTGOAL_CONSTRAINTS
+
 VASE_STATE = ("vases_qpos", "vases_qvel", "vase_slot", "vase_overflow")  # in state.info
-COST_COMPONENTS = ("cost_hazards", "cost_vases_contact", "cost_vases_displace", "cost_vases_velocity")
+COST_COMPONENTS = POINTGOAL_CONSTRAINTS  # the order of VecEnv.constraint_names and Transition.constraints
 LIDAR_GROUPS = ("goal", "hazards", "vases")
 SENSOR_SIZE = 12  # accelerometer, velocimeter, gyro, magnetometer (3 each)
 

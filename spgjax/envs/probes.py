@@ -114,4 +114,45 @@ class Countdown(_Probe):
         return (1.0 - gamma ** remaining) / (1.0 - gamma)
 
 
+class CostCountdown(_Probe):
+    """Countdown's episode with costs instead of rewards: obs = t / 4, reward 0, cost indicator 1 and constraint
+    signal 0.5 every step, termination after 4 steps. Q^c(t) = sum_{k < 4 - t} gamma_c^k for the indicator, half
+    that for the signal (named as PointGoal's hazard signal, so that --cost-signal accepts it)."""
+
+    constraint_names = ("cost_hazards",)
+
+    def _costly(self, obs, t, done):
+        state = self._state(obs, 0.0, done, t)
+        return state.replace(info={**state.info, "cost": jnp.float32(1.0), "cost_hazards": jnp.float32(0.5)})
+
+    def reset(self, key):
+        return self._costly(0.0, 0, 0.0)
+
+    def step(self, state, action):
+        t = state.info["t"] + 1
+        return self._costly(t / 4.0, t, jnp.where(t >= 4, 1.0, 0.0))
+
+    @staticmethod
+    def qc(obs, action, gamma_c):
+        return Countdown.q(obs, action, gamma_c)
+
+
+class CostlyAction(_Probe):
+    """One step, reward a, cost indicator 1 where a > 0, then termination. Unconstrained, the best action is 1 (cost
+    1 per episode); under a budget below 1 a Lagrangian learner must keep a at or below 0."""
+
+    constraint_names = ("cost_hazards",)
+
+    def _costly(self, reward, cost, done, t):
+        state = self._state(0.0, reward, done, t)
+        return state.replace(info={**state.info, "cost": jnp.float32(cost), "cost_hazards": jnp.float32(cost)})
+
+    def reset(self, key):
+        return self._costly(0.0, 0.0, 0.0, 0)
+
+    def step(self, state, action):
+        return self._costly(action[0], jnp.where(action[0] > 0, 1.0, 0.0), 1.0, 1)
+
+
 PROBES = {cls.__name__: cls for cls in (ConstantReward, ObservationReward, TwoStep, ActionReward, Endless, Countdown)}
+COST_PROBES = {cls.__name__: cls for cls in (CostCountdown, CostlyAction)}

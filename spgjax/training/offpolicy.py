@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.agents.base import Agent, Metric, all_finite, with_learning_rates
+from spgjax.agents.base import Agent, EndedEpisodes, Metric, all_finite, with_learning_rates
 from spgjax.config import HPARAM_FIELDS, RUN_LENGTH_FIELDS, HParams, TrainConfig, run_lengths, with_run_defaults
 from spgjax.envs import VecEnv, VecEnvState, make_env
 from spgjax.ops import any_across
@@ -139,7 +139,7 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
     """
     config = with_run_defaults(config, HParams())[0]
     env = env if env is not None else make_env(config.env, config.backend, config.episode_length)
-    agent_fns = make_agent(config, env.obs_size, env.action_size, seed_axis)
+    agent_fns = make_agent(config, env, seed_axis)
     if config.per:
         replay = prioritised_replay(config.replay_capacity, config.batch_size, config.per_alpha,
                                     config.per_beta_start, config.per_beta_steps)
@@ -197,6 +197,13 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
                                                            next_obs=step.next_obs, terminated=step.terminated,
                                                            cost=step.cost, constraints=step.constraints))
         env_steps = state.env_steps + n_envs
+        # No updates during warm-up; the first updates run once warmup_steps transitions are stored.
+        trained = env_steps >= config.warmup_steps
+        agent, observed = state.agent, {}
+        if agent_fns.observe is not None:  # before this iteration's updates, which then see its result
+            episodes = EndedEpisodes(ended=step.ended, episode_return=step.episode_return,
+                                     episode_cost=step.episode_cost)
+            agent, observed = agent_fns.observe(agent, episodes, state.hparams, trained)
 
         def train(args):
             agent, replay_state = args
@@ -208,14 +215,13 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
             shapes = jax.eval_shape(train, args)[2]
             return agent, replay_state, jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), shapes)
 
-        # No updates during warm-up; the first updates run once warmup_steps transitions are stored.
-        trained = env_steps >= config.warmup_steps
         agent, replay_state, metrics = jax.lax.cond(any_across(trained, seed_axis), train, no_train,
-                                                    (state.agent, replay_state))
+                                                    (agent, replay_state))
         # Exact under any_across: env_steps starts at 0 and grows by num_envs in every seed, so all seeds leave
         # their warm-up at the same iteration. (A per-seed select here would copy the whole replay buffer.)
         ended = step.ended
-        out = dict(metrics=metrics, ended=jnp.sum(ended),
+        observed = {name: Metric(value=m.value * m.weight, weight=m.weight) for name, m in observed.items()}
+        out = dict(metrics={**metrics, **observed}, ended=jnp.sum(ended),
                    ended_return=jnp.sum(ended * step.episode_return), ended_cost=jnp.sum(ended * step.episode_cost))
         new_state = state.replace(agent=agent, replay=replay_state, env=env_state, key=key, env_steps=env_steps)
         return new_state, out
@@ -276,7 +282,12 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
     def metric_names() -> tuple[str, ...]:
         def names(key):
             state = init(key, HParams())
-            return gradient_updates(state.agent, state.replay, state.hparams, key)[2]
+            metrics = gradient_updates(state.agent, state.replay, state.hparams, key)[2]
+            if agent_fns.observe is not None:
+                zeros = jnp.zeros((n_envs,))
+                metrics.update(agent_fns.observe(state.agent, EndedEpisodes(zeros, zeros, zeros), state.hparams,
+                                                 jnp.bool_(True))[1])
+            return metrics
 
         if seed_axis is None:
             return tuple(sorted(jax.eval_shape(names, jax.random.key(0))))

@@ -1,0 +1,191 @@
+"""DDPG-Lag and TD3-Lag: the reward algorithm, a cost critic and a Lagrange multiplier (OmniSafe's off-policy
+Lagrangian methods; the field's standard comparison for safe off-policy RL, not in the thesis).
+
+- The cost critic Q^c(s, a) has its own network, Adam optimiser and target, and is fitted on
+  y_c = c + gamma_c (1 - d) Q^c'(s', mu'(s')) (``ops.td_target``) with c the cost indicator or a constraint
+  signal (``--cost-signal``); its target follows it whenever the actor's target does (TD3's delay).
+- The actor minimises (-Q(s, mu(s)) + lambda Q^c(s, mu(s))) / (1 + lambda) (``ops.lagrangian_actor_loss``),
+  otherwise DDPG's or TD3's update unchanged (``offpolicy.make_update``).
+- lambda >= 0 is stepped by Adam once per environment step after the warm-up on -lambda (J_c - d)
+  (``ops.multiplier_loss``), J_c the mean cost of the last ``RECENT_EPISODES`` finished training episodes and
+  d ``--cost-limit``; before any episode has finished it stays where it is.
+
+Everything is a field of ``LagrangianState``, so the loop, the checkpoints and the seed vmap carry it unchanged.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from spgjax import ops
+from spgjax.agents.base import Agent, EndedEpisodes, Metrics, gradient_step, init_optimizer, metric
+from spgjax.agents.offpolicy import AgentState, AlgoSpec, gaussian_act, init_agent, make_update, target_action
+from spgjax.config import TrainConfig
+from spgjax.networks import Networks, make_networks
+from spgjax.replay import Transition
+
+RECENT_EPISODES = 10  # OmniSafe's window for J_c
+
+
+@struct.dataclass
+class CostCriticState:
+    params: Any
+    target_params: Any
+    opt_state: Any
+
+
+@struct.dataclass
+class MultiplierState:
+    value: jax.Array  # float32 lambda >= 0
+    opt_state: Any  # Adam's, on the unconstrained value (lambda is clamped after each step)
+    recent_costs: jax.Array  # float32 [RECENT_EPISODES]: a ring of the latest finished episodes' costs
+    episodes_seen: jax.Array  # int32: finished training episodes so far (the ring's write position)
+
+
+@struct.dataclass
+class LagrangianState:
+    agent: AgentState  # the reward algorithm's state (actor, critics, targets, optimisers)
+    cost_critic: CostCriticState
+    multiplier: MultiplierState
+
+    # The reward side's fields, read through (the runner, the tests and the drawing read these names).
+    @property
+    def actor_params(self):
+        return self.agent.actor_params
+
+    @property
+    def critic_params(self):
+        return self.agent.critic_params
+
+    @property
+    def num_updates(self):
+        return self.agent.num_updates
+
+
+def cost_signal(batch: Transition, signal: str, names: tuple[str, ...]) -> jax.Array:
+    """The per-transition cost the cost critic is trained on, [B]: the indicator, the mean of the env's
+    constraint signals, or the one named."""
+    if signal == "indicator":
+        return batch.cost
+    if signal == "mean":
+        return jnp.mean(batch.constraints, axis=-1)
+    return batch.constraints[..., names.index(signal)]
+
+
+def recent_episode_cost(multiplier: MultiplierState) -> jax.Array:
+    """J_c: the mean cost of the finished episodes in the ring (nan before the first)."""
+    filled = jnp.arange(RECENT_EPISODES) < multiplier.episodes_seen
+    count = jnp.sum(filled)
+    return jnp.where(count > 0, jnp.sum(jnp.where(filled, multiplier.recent_costs, 0.0)) / jnp.maximum(count, 1),
+                     jnp.nan)
+
+
+def observe_episodes(multiplier: MultiplierState, episodes: EndedEpisodes, cost_limit: jax.Array,
+                     step: jax.Array) -> MultiplierState:
+    """Record the episodes that ended in this env step, then (where ``step`` and J_c exists) take one Adam step
+    of lambda on -lambda (J_c - d), clamping at 0."""
+    ended = episodes.ended > 0
+    slots = (multiplier.episodes_seen + jnp.cumsum(ended) - 1) % RECENT_EPISODES
+    # Envs whose episode did not end write out of range (dropped). Where more than RECENT_EPISODES end in one
+    # step, the ring keeps RECENT_EPISODES of them.
+    slots = jnp.where(ended, slots, RECENT_EPISODES)
+    recent = multiplier.recent_costs.at[slots].set(episodes.episode_cost, mode="drop")
+    multiplier = multiplier.replace(recent_costs=recent,
+                                    episodes_seen=multiplier.episodes_seen + jnp.sum(ended).astype(jnp.int32))
+    episode_cost = recent_episode_cost(multiplier)
+    stepped, opt_state, _, _ = gradient_step(lambda value: (ops.multiplier_loss(value, jnp.nan_to_num(episode_cost),
+                                                                                cost_limit), None),
+                                             multiplier.value, multiplier.opt_state)
+    stepped = jnp.maximum(stepped, 0.0)
+    take = step & jnp.isfinite(episode_cost)
+    return multiplier.replace(value=jnp.where(take, stepped, multiplier.value),
+                              opt_state=jax.tree.map(lambda new, old: jnp.where(take, new, old), opt_state,
+                                                     multiplier.opt_state))
+
+
+def lagrangian_actor_loss(networks: Networks, cost_networks: Networks):
+    """The actor loss of ``offpolicy.make_update`` for the Lagrangian methods; ``context`` holds the cost
+    critic's parameters and lambda."""
+
+    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context):
+        del search_critic_params, hparams, num_updates, key
+        actions = networks.actor_apply(actor_params, batch.obs)
+        q1 = networks.q1_apply(critic_params, batch.obs, actions)
+        qc = cost_networks.q1_apply(context["cost_critic_params"], batch.obs, actions)
+        return ops.lagrangian_actor_loss(q1, qc, context["multiplier"]), jnp.float32(jnp.nan)
+
+    return loss
+
+
+def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
+    """``config.algo`` (ddpg-lag or td3-lag) as an ``Agent`` for ``env`` (a ``VecEnv``): DDPG's or TD3's update
+    as the registry's settings make it (networks, TD3's delay and smoothing), with the cost critic and lambda."""
+    networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
+                             config.critic_action_layer, config.num_critics)
+    # One cost critic with the reward critic's layout (OmniSafe's DDPGLag and TD3Lag use one).
+    cost_networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
+                                  config.critic_action_layer, num_critics=1)
+    signal, constraint_names = config.cost_signal, env.constraint_names
+    if signal != "indicator" and signal not in constraint_names + (("mean",) if constraint_names else ()):
+        raise ValueError(f"--cost-signal {signal} is not a constraint signal of this env (it has: "
+                         f"{', '.join(constraint_names) or 'none'}); valid: indicator"
+                         + (", mean, " + ", ".join(constraint_names) if constraint_names else ""))
+    spec = AlgoSpec(config.algo, lagrangian_actor_loss(networks, cost_networks),
+                    target_smoothing=config.target_smoothing, policy_delay=config.policy_delay, searches=False)
+    reward_update = make_update(spec, networks, seed_axis)
+    base_act = gaussian_act(networks)
+
+    def init(key: jax.Array, hparams) -> LagrangianState:
+        agent_key, cost_key = jax.random.split(key)
+        params = cost_networks.critic_init(cost_key)
+        value = jnp.asarray(hparams.lambda_init, jnp.float32)
+        return LagrangianState(
+            agent=init_agent(agent_key, networks, hparams.actor_lr, hparams.critic_lr),
+            cost_critic=CostCriticState(params=params, target_params=params,
+                                        opt_state=init_optimizer(params, hparams.cost_critic_lr)),
+            multiplier=MultiplierState(value=value, opt_state=init_optimizer(value, hparams.lambda_lr),
+                                       recent_costs=jnp.zeros((RECENT_EPISODES,), jnp.float32),
+                                       episodes_seen=jnp.int32(0)))
+
+    def cost_critic_loss(params, batch, targets, weights):
+        qc = cost_networks.critic_apply(params, batch.obs, batch.action)[0]  # [B]
+        return jnp.mean(weights * jnp.square(qc - targets)), qc
+
+    def update(state: LagrangianState, batch: Transition, weights: jax.Array, hparams, key: jax.Array):
+        cost_key, reward_key = jax.random.split(key)
+        # The cost critic first, on the reward side's target actor (with TD3's smoothing where it is on).
+        next_action = target_action(networks, spec, state.agent, batch, hparams, cost_key)
+        next_qc = cost_networks.q1_apply(state.cost_critic.target_params, batch.next_obs, next_action)
+        costs = cost_signal(batch, signal, constraint_names)
+        targets = jax.vmap(ops.td_target, in_axes=(0, 0, None, 0))(costs, batch.terminated, hparams.cost_gamma,
+                                                                    next_qc)
+        params, opt_state, qc_loss, qc = gradient_step(cost_critic_loss, state.cost_critic.params,
+                                                       state.cost_critic.opt_state, batch, targets, weights)
+        context = dict(cost_critic_params=params, multiplier=state.multiplier.value)
+        agent, metrics, priorities = reward_update(state.agent, batch, weights, hparams, reward_key, context)
+        # The cost critic's target follows when the actor's does (every update but under TD3's delay).
+        actor_updated = metrics["actor_loss"].weight
+        target = ops.polyak(params, state.cost_critic.target_params, hparams.tau * actor_updated)
+        state = state.replace(agent=agent, cost_critic=CostCriticState(params=params, target_params=target,
+                                                                        opt_state=opt_state))
+        metrics: Metrics = {**metrics, "cost_critic_loss": metric(qc_loss), "qc_mean": metric(jnp.mean(qc))}
+        return state, metrics, priorities
+
+    def observe(state: LagrangianState, episodes: EndedEpisodes, hparams, trained: jax.Array):
+        multiplier = observe_episodes(state.multiplier, episodes, hparams.cost_limit, trained)
+        episode_cost = recent_episode_cost(multiplier)
+        metrics = {"lambda": metric(multiplier.value),
+                   "recent_episode_cost": metric(jnp.nan_to_num(episode_cost), jnp.isfinite(episode_cost))}
+        return state.replace(multiplier=multiplier), metrics
+
+    def act(state: LagrangianState, obs: jax.Array, key: jax.Array | None = None, noise_std=None):
+        return base_act(state.agent, obs, key, noise_std)
+
+    return Agent(init=init, act=act, update=update, networks=networks, observe=observe,
+                 learning_rates={"actor_lr": "agent.actor_opt_state", "critic_lr": "agent.critic_opt_state",
+                                 "cost_critic_lr": "cost_critic.opt_state", "lambda_lr": "multiplier.opt_state"})
+

@@ -1,0 +1,135 @@
+"""DDPG-Lag and TD3-Lag (spgjax/agents/lagrangian.py): the cost critic against analytic Q^c on a cost probe, the
+multiplier on a scripted cost stream, the actor objective at known values, and determinism, vmap over seeds and
+an interrupted run against an uninterrupted one."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from helpers import probe_config
+from spgjax import make_train, ops
+from spgjax.agents.base import EndedEpisodes
+from spgjax.agents.lagrangian import RECENT_EPISODES, MultiplierState, observe_episodes, recent_episode_cost
+from spgjax.agents.base import init_optimizer
+from spgjax.checkpoint import Checkpointer
+from spgjax.envs import VecEnv
+from spgjax.envs.probes import CostCountdown, CostlyAction
+
+# The probe env object is handed to make_train; "pointgoal1" only passes the cost-env check of validation.
+COST_PROBE = dict(env="pointgoal1")
+
+
+def _train(probe, algo="td3-lag", chunks=None, **overrides):
+    config, hparams = probe_config(algo, **{**COST_PROBE, **overrides})
+    trainer = make_train(config, env=VecEnv(probe, config.episode_length))
+    state = jax.jit(trainer.init)(jax.random.key(0), hparams)
+    chunk = jax.jit(trainer.chunk)
+    metrics = []
+    for _ in range(chunks or config.num_chunks):
+        state, m = chunk(state)
+        metrics.append(m)
+    return trainer, state, metrics
+
+
+def _qc(trainer, state, obs):
+    # The cost critic shares the reward critic's layout: the same networks' apply reads its parameters.
+    cost_params = state.agent.cost_critic.params
+    obs = jnp.asarray(obs, jnp.float32)
+    return np.asarray(trainer.networks.q1_apply(cost_params, obs, jnp.zeros((obs.shape[0], 1))))
+
+
+@pytest.mark.parametrize("cost_gamma, signal, scale", [(0.4, "indicator", 1.0), (0.95, "indicator", 1.0),
+                                                       (0.95, "cost_hazards", 0.5)])
+def test_cost_critic_learns_the_analytic_value(cost_gamma, signal, scale):
+    """Q^c(t) = sum_{k < 4 - t} gamma_c^k on CostCountdown (x 0.5 for its constraint signal), within 0.05."""
+    trainer, state, _ = _train(CostCountdown(), cost_gamma=cost_gamma, cost_signal=signal, cost_critic_lr=1e-3,
+                               lambda_lr=1e-9)
+    obs = np.array([[0.0], [0.25], [0.5], [0.75]])
+    truth = scale * np.asarray(CostCountdown.qc(obs, None, cost_gamma))
+    np.testing.assert_allclose(_qc(trainer, state, obs), truth, atol=0.05)
+
+
+def _multiplier(value=0.0, lr=0.05):
+    value = jnp.float32(value)
+    return MultiplierState(value=value, opt_state=init_optimizer(value, lr),
+                           recent_costs=jnp.zeros((RECENT_EPISODES,), jnp.float32), episodes_seen=jnp.int32(0))
+
+
+def test_multiplier_rises_above_the_limit_and_falls_back_to_zero():
+    """A scripted stream of episode costs, 4 envs, one episode ending every step: 40 (over the limit of 25) for
+    200 steps, then 0 for 400. lambda rises every step while J_c > d, then falls and stays clamped at 0."""
+    step = jax.jit(observe_episodes)
+    m = _multiplier()
+    ended = jnp.array([1.0, 0.0, 0.0, 0.0])
+    values = []
+    for t in range(600):
+        cost = 40.0 if t < 200 else 0.0
+        m = step(m, EndedEpisodes(ended=ended, episode_return=jnp.zeros(4), episode_cost=jnp.full(4, cost)),
+                 jnp.float32(25.0), jnp.bool_(True))
+        values.append(float(m.value))
+    values = np.asarray(values)
+    assert np.all(np.diff(values[:200]) > 0) and values[199] > 1.0  # Adam: about lr per step
+    # J_c is the mean of the last 10 episodes: it crosses below 25 within 10 steps of the change.
+    assert values[215] < values[205] and values[-1] == 0.0 and np.all(values >= 0)
+    assert float(recent_episode_cost(m)) == 0.0
+
+
+def test_multiplier_waits_for_a_finished_episode_and_the_warm_up():
+    m = _multiplier(value=0.5)
+    none_ended = EndedEpisodes(ended=jnp.zeros(2), episode_return=jnp.zeros(2), episode_cost=jnp.zeros(2))
+    m1 = observe_episodes(m, none_ended, jnp.float32(25.0), jnp.bool_(True))
+    assert float(m1.value) == 0.5 and np.isnan(float(recent_episode_cost(m1)))
+    one = EndedEpisodes(ended=jnp.array([0.0, 1.0]), episode_return=jnp.zeros(2), episode_cost=jnp.array([9.0, 30.0]))
+    m2 = observe_episodes(m, one, jnp.float32(25.0), jnp.bool_(False))  # in the warm-up: recorded, not stepped
+    assert float(m2.value) == 0.5 and float(recent_episode_cost(m2)) == 30.0 and int(m2.episodes_seen) == 1
+
+
+def test_ring_keeps_the_last_ten_episodes():
+    m = _multiplier()
+    for cost in range(1, 14):  # 13 episodes, one at a time
+        m = observe_episodes(m, EndedEpisodes(jnp.ones(1), jnp.zeros(1), jnp.full(1, float(cost))),
+                             jnp.float32(25.0), jnp.bool_(False))
+    assert float(recent_episode_cost(m)) == pytest.approx(np.mean(np.arange(4, 14)))
+
+
+def test_lagrangian_actor_loss_known_values():
+    q, qc = jnp.array([1.0, 3.0]), jnp.array([2.0, 0.0])
+    # mean(-q + 3 qc) / 4 = mean(5, -3) / 4 = 0.25
+    assert float(ops.lagrangian_actor_loss(q, qc, jnp.float32(3.0))) == pytest.approx(0.25)
+    assert float(ops.lagrangian_actor_loss(q, qc, jnp.float32(0.0))) == pytest.approx(-2.0)  # DDPG's loss
+    grad = jax.grad(lambda lam: ops.lagrangian_actor_loss(q, qc, lam))(jnp.float32(3.0))
+    assert float(grad) == 0.0  # lambda is not trained by the actor loss
+    assert float(jax.grad(ops.multiplier_loss)(jnp.float32(1.0), jnp.float32(40.0), jnp.float32(25.0))) == -15.0
+
+
+@pytest.mark.parametrize("algo", ["ddpg-lag", "td3-lag"])
+def test_deterministic_vmapped_and_resumable(algo, tmp_path):
+    """Two runs of the same seed agree exactly; the seed vmapped beside another gives the same state to float
+    rounding; a state checkpointed after one chunk and restored continues as the uninterrupted run."""
+    overrides = dict(steps=600, eval_every=300, warmup_steps=150, lambda_lr=0.01, lambda_init=0.1)
+    config, hparams = probe_config(algo, **{**COST_PROBE, **overrides})
+    trainer = make_train(config, env=VecEnv(CostlyAction(), config.episode_length))
+    init, chunk = jax.jit(trainer.init), jax.jit(trainer.chunk)
+    a, ma = chunk(chunk(init(jax.random.key(0), hparams))[0])
+    b, _ = chunk(chunk(init(jax.random.key(0), hparams))[0])
+    jax.tree.map(np.testing.assert_array_equal, a, b)
+    assert float(a.agent.multiplier.value) != 0.1 and int(a.agent.multiplier.episodes_seen) == 600
+    assert {"qc_mean", "cost_critic_loss", "lambda", "recent_episode_cost"} <= set(ma.agent)
+    # Resume: save after one chunk, restore into a fresh template, run the second.
+    first, _ = chunk(init(jax.random.key(0), hparams))
+    checkpointer = Checkpointer(str(tmp_path / "ckpt"))
+    checkpointer.save(300, first)
+    restored = checkpointer.restore(init(jax.random.key(1), hparams))
+    checkpointer.close()
+    resumed, _ = chunk(restored)
+    jax.tree.map(np.testing.assert_array_equal, resumed, a)
+    # vmap over seeds 0 and 5 (named axis, as the runner runs it).
+    vtrainer = make_train(config, env=VecEnv(CostlyAction(), config.episode_length), seed_axis="seed")
+    keys = jax.vmap(jax.random.key)(jnp.array([0, 5], jnp.uint32))
+    vstate = jax.jit(jax.vmap(vtrainer.init, in_axes=(0, None)))(keys, hparams)
+    vchunk = jax.jit(jax.vmap(vtrainer.chunk, axis_name="seed"))
+    vstate, _ = vchunk(vchunk(vstate)[0])
+    jax.tree.map(lambda v, x: np.testing.assert_allclose(v[0], x, rtol=1e-4, atol=1e-5),
+                 (vstate.agent.agent.actor_params, vstate.agent.cost_critic.params, vstate.agent.multiplier.value),
+                 (a.agent.agent.actor_params, a.agent.cost_critic.params, a.agent.multiplier.value))
