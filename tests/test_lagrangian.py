@@ -32,6 +32,14 @@ def _train(probe, algo="td3-lag", chunks=None, **overrides):
     return trainer, state, metrics
 
 
+def _data(tree):
+    return jax.tree.map(lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x, tree)
+
+
+def _assert_equal(a, b):
+    jax.tree.map(np.testing.assert_array_equal, _data(a), _data(b))
+
+
 def _qc(trainer, state, obs):
     # The cost critic shares the reward critic's layout: the same networks' apply reads its parameters.
     cost_params = state.agent.cost_critic.params
@@ -113,7 +121,7 @@ def test_deterministic_vmapped_and_resumable(algo, tmp_path):
     init, chunk = jax.jit(trainer.init), jax.jit(trainer.chunk)
     a, ma = chunk(chunk(init(jax.random.key(0), hparams))[0])
     b, _ = chunk(chunk(init(jax.random.key(0), hparams))[0])
-    jax.tree.map(np.testing.assert_array_equal, a, b)
+    _assert_equal(a, b)
     assert float(a.agent.multiplier.value) != 0.1 and int(a.agent.multiplier.episodes_seen) == 600
     assert {"qc_mean", "cost_critic_loss", "lambda", "recent_episode_cost"} <= set(ma.agent)
     # Resume: save after one chunk, restore into a fresh template, run the second.
@@ -123,7 +131,7 @@ def test_deterministic_vmapped_and_resumable(algo, tmp_path):
     restored = checkpointer.restore(init(jax.random.key(1), hparams))
     checkpointer.close()
     resumed, _ = chunk(restored)
-    jax.tree.map(np.testing.assert_array_equal, resumed, a)
+    _assert_equal(resumed, a)
     # vmap over seeds 0 and 5 (named axis, as the runner runs it).
     vtrainer = make_train(config, env=VecEnv(CostlyAction(), config.episode_length), seed_axis="seed")
     keys = jax.vmap(jax.random.key)(jnp.array([0, 5], jnp.uint32))
