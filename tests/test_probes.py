@@ -7,7 +7,9 @@ from helpers import q1, train_probe
 from spgjax.envs import probes
 from spgjax.registry import ALGORITHMS
 
-ALGOS = [a.name for a in ALGORITHMS if a.family == "off-policy"]
+# The reward-only algorithms: the cost-aware ones (needs_cost) run on constrained envs only and have their own
+# probes (tests/test_lagrangian.py).
+ALGOS = [a.name for a in ALGORITHMS if a.family == "off-policy" and not a.needs_cost]
 GRID = np.linspace(-1.0, 1.0, 9)[:, None]
 
 
