@@ -68,7 +68,7 @@ def init_agent(key: jax.Array, networks: Networks, actor_lr: jax.Array, critic_l
 def dpg_actor_loss(networks: Networks) -> ActorLoss:
     """Deterministic policy gradient: maximise Q_1(s, mu(s)) (DDPG Alg. 3 line 14; TD3 uses Q_1 too)."""
 
-    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context):
+    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context=None):
         del search_critic_params, hparams, num_updates, key, context
         actions = networks.actor_apply(actor_params, batch.obs)
         q1 = networks.q1_apply(critic_params, batch.obs, actions)
@@ -110,7 +110,7 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
     the search found nothing better have a* = mu(s) and contribute no regression gradient.
     """
 
-    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context):
+    def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context=None):
         del context
         policy = networks.actor_apply(actor_params, batch.obs)  # [B, A]
         sigma2 = linear_schedule(hparams.sigma2_start, hparams.sigma2_end, hparams.sigma2_decay_steps,
