@@ -11,6 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from spgjax.trees import get_path, replace, set_path
+
 
 def _orbax():
     # orbax logs every save through absl at INFO level; keep the user's terminal for the progress line.
@@ -47,19 +49,6 @@ def _fill_empty(tree: Any) -> Any:
     return jax.tree.map(lambda x: np.zeros((), x.dtype) if _is_empty(x) else x, tree)
 
 
-def _get(tree: Any, path: tuple[str, ...]) -> Any:
-    for name in path:
-        tree = getattr(tree, name)
-    return tree
-
-
-def _set(tree: Any, path: tuple[str, ...], value: Any) -> Any:
-    """``tree`` with the field at ``path`` (dataclasses with ``.replace``) set to ``value``."""
-    if not path:
-        return value
-    return tree.replace(**{path[0]: _set(getattr(tree, path[0]), path[1:], value)})
-
-
 class Checkpointer:
     """Saves and restores a state pytree under ``directory`` by step; keeps the newest ``max_to_keep``."""
 
@@ -79,29 +68,29 @@ class Checkpointer:
     def latest_step(self) -> int | None:
         return self._manager.latest_step()
 
-    def restore(self, like: Any, step: int | None = None, optional: Sequence[tuple[str, ...]] = ()) -> Any:
+    def restore(self, like: Any, step: int | None = None, optional: Sequence[str] = ()) -> Any:
         """Restore into the structure, shapes and dtypes of ``like`` (a state or its ``jax.eval_shape``).
 
-        ``optional``: paths of dataclass fields (names from the root) that a checkpoint of an older spgjax may
+        ``optional``: dotted paths of dataclass fields ("replay.data.cost") that a checkpoint of an older spgjax may
         lack; where one is absent on disk, ``like``'s own value is kept (the replay's cost fields, which are
         zeros in a fresh state).
         """
         step = self.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError("no checkpoint found")
-        absent = [path for path in optional if self.saved_shape(step, path) is None]
+        absent = [path for path in optional if self.saved_shape(step, tuple(path.split("."))) is None]
         if absent:
-            parents = {path[:-1] for path in absent}
+            parents = {path.rpartition(".")[0] for path in absent}
             trimmed = like
             for parent in parents:
-                node = _get(like, parent)
-                names = {path[-1] for path in absent if path[:-1] == parent}
-                trimmed = _set(trimmed, parent, {f.name: getattr(node, f.name) for f in dataclasses.fields(node)
+                node = get_path(like, parent)
+                names = {path.rpartition(".")[2] for path in absent if path.rpartition(".")[0] == parent}
+                trimmed = set_path(trimmed, parent, {f.name: getattr(node, f.name) for f in dataclasses.fields(node)
                                                  if f.name not in names})
             restored = self.restore(trimmed, step)
             for parent in parents:  # the saved fields, and like's own for the absent ones
-                trimmed_node = _get(restored, parent)
-                restored = _set(restored, parent, _get(like, parent).replace(**trimmed_node))
+                trimmed_node = get_path(restored, parent)
+                restored = set_path(restored, parent, replace(get_path(like, parent), **trimmed_node))
             return restored
         like_data = _keys_to_data(like)
         # Each array is restored onto the sharding of ``like``'s (a sharded sweep's seeds stay split).

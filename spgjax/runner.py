@@ -487,9 +487,11 @@ def _history(config_path: str, config: TrainConfig, changed: dict[str, float] | 
     return {"history": history} if history else {}
 
 
-# Fields that checkpoints of older versions lack (spgjax before the cost-aware replay): a resumed run of a
-# reward-only algorithm never reads them, so the template's zeros stand in.
-OPTIONAL_FIELDS = (("replay", "data", "cost"), ("replay", "data", "constraints"))
+# Fields that checkpoints of older versions lack, restored from the template where absent: the replay's cost
+# fields (zeros: a resumed reward-only run never reads them) and the cost hyperparameters (the template holds
+# the resumed run's config values).
+OPTIONAL_FIELDS = ("replay.data.cost", "replay.data.constraints", "hparams.cost_gamma", "hparams.cost_critic_lr",
+                   "hparams.cost_limit", "hparams.lambda_init", "hparams.lambda_lr")
 
 
 def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hparams, agent):

@@ -26,6 +26,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from spgjax.trees import get_path, set_path
+
 
 @struct.dataclass
 class Metric:
@@ -98,19 +100,6 @@ def with_learning_rates(agent_state, learning_rates: dict[str, str], changes: di
             agent_state = set_path(agent_state, path, opt._replace(hyperparams={**opt.hyperparams,
                                                                                 "learning_rate": lr}))
     return agent_state
-
-
-def get_path(tree, path: str):
-    """The field at a dotted path of nested dataclasses ("agent.actor_opt_state")."""
-    for name in path.split("."):
-        tree = getattr(tree, name)
-    return tree
-
-
-def set_path(tree, path: str, value):
-    """``tree`` with the field at a dotted path replaced (``.replace`` at every level)."""
-    head, _, rest = path.partition(".")
-    return tree.replace(**{head: set_path(getattr(tree, head), rest, value) if rest else value})
 
 
 def all_finite(tree) -> jax.Array:
