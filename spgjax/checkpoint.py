@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from spgjax.trees import get_path, replace, set_path
+from spgjax.trees import get_path, has_path, replace, set_path
 
 
 def _orbax():
@@ -78,7 +78,9 @@ class Checkpointer:
         step = self.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError("no checkpoint found")
-        absent = [path for path in optional if self.saved_shape(step, tuple(path.split("."))) is None]
+        # Paths that ``like`` lacks too (a field of another algorithm's state) are not this restore's concern.
+        absent = [path for path in optional
+                  if has_path(like, path) and self.saved_shape(step, tuple(path.split("."))) is None]
         if absent:
             parents = {path.rpartition(".")[0] for path in absent}
             trimmed = like

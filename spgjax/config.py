@@ -27,6 +27,9 @@ BRAX_ENVS: tuple[str, ...] = (
 # spgjax's own constrained tasks (spgjax/envs/pointgoal.py), registered with brax when spgjax is imported.
 POINTGOAL_ENVS: tuple[str, ...] = ("pointgoal0", "pointgoal1", "pointgoal2")
 ENVS: tuple[str, ...] = BRAX_ENVS + POINTGOAL_ENVS
+# The tasks with the Safety Layer's continuous signals (PointGoal.safety_signals: keep-out margins of the costed
+# objects); level 0 has no hazard or vase.
+SAFETY_LAYER_ENVS: tuple[str, ...] = ("pointgoal1", "pointgoal2")
 # The continuous constraint signals PointGoal logs beside its cost indicator (spgjax/envs/pointgoal.py reads
 # them from here): hazard penetration, vase contacts, vase displacement and vase speed.
 POINTGOAL_CONSTRAINTS: tuple[str, ...] = ("cost_hazards", "cost_vases_contact", "cost_vases_displace",
@@ -99,6 +102,12 @@ class HParams:
     """Lagrangian methods: the multiplier's initial value (OmniSafe's TD3-Lag and DDPG-Lag on PointGoal: 0)."""
     lambda_lr: float = 5e-7
     """Lagrangian methods: Adam learning rate of the multiplier, stepped once per environment step after the warm-up on the loss -lambda (J_c - d), J_c the mean cost of the last 10 finished training episodes (OmniSafe's PointGoal1 setting: 5e-7)."""
+    pid_kp: float = 0.1
+    """Lagrangian methods with --lambda-method pid: the proportional gain K_p (Stooke et al. 2020 and OmniSafe's CPPOPID: 0.1)."""
+    pid_ki: float = 0.01
+    """Lagrangian methods with --lambda-method pid: the integral gain K_i (0.01, as there)."""
+    pid_kd: float = 0.01
+    """Lagrangian methods with --lambda-method pid: the derivative gain K_d (0.01, as there)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,6 +160,26 @@ class TrainConfig:
     """SPG search with twin critics: score candidates by Q1 or by min(Q1, Q2)."""
     spgr_normalizer: Literal["q_astar", "q_mu"] = "q_astar"
     """SPGR+TD3: lambda's normaliser, mean |Q(s, a*)| (eq. 7.2) or mean |Q(s, mu(s))| (TD3+BC, the reference code)."""
+    lambda_method: Literal["adam", "pid"] = "adam"
+    """Lagrangian methods: how lambda follows the recent episode cost J_c: adam (gradient steps on -lambda (J_c - d) every env step, OmniSafe's) or pid (Stooke et al. 2020's PID controller, lambda = max(0, K_p e + I + K_d max(0, J_c - J_c_prev)) with e = J_c - d, updated at each env step where a training episode ended)."""
+    safety_layer: bool = False
+    """Safety Layer (Dalal et al. 2018, thesis 5.4.1) on the algorithm's actions, in collection (warm-up included) and in evaluation: each is moved onto the boundary of the constraint with the largest multiplier, a = clip(a - lambda* g(s; w_i*)), where the linear model c_i(s') ~ c_i(s) + g(s; w_i)^T a predicts a violation; g is fitted before training on --safety-pretrain-steps uniform random steps and then frozen (pointgoal1 and pointgoal2; any algorithm with a deterministic actor)."""
+    safety_pretrain_steps: int = 150_000
+    """Safety Layer: environment steps of uniform random actions on which g is fitted, before training and not counted in --steps (the public re-implementations: about 150,000)."""
+    safety_pretrain_envs: int = 256
+    """Safety Layer: environments stepped in parallel in the pre-training phase (its steps are rounded up to a multiple)."""
+    safety_fit_updates: int = 10_000
+    """Safety Layer: Adam updates of the fit of g, each on --safety-batch-size pre-training transitions drawn uniformly."""
+    safety_batch_size: int = 256
+    """Safety Layer: minibatch of the fit of g (public re-implementations: 256)."""
+    safety_hidden: tuple[int, ...] = (10, 10)
+    """Safety Layer: hidden layer sizes of each constraint's g(s; w_i) (public re-implementations: [10, 10] or [10])."""
+    safety_lr: float = 1e-3
+    """Safety Layer: Adam learning rate of the fit of its sensitivities g(s; w_i) (public re-implementations: 1e-4 to 1e-3)."""
+    safety_margin: float = 0.05
+    """Safety Layer: metres added to every keep-out distance of PointGoal's signals (hazard radius 0.2; a vase's reach 0.29), room for the linear model's error and the lidar's 22.5 degree bins."""
+    safety_lookahead: float = 0.16
+    """Safety Layer: seconds of look-ahead in PointGoal's signals, which keep the distance predicted at the current velocity this far ahead: 0.16 s is the time top speed (1.5 m/s) takes to cover the braking distance (0.24 m), and it makes the action's one-step effect on a signal about 25 times the 0.63 mm of the position alone."""
     cost_signal: str = "indicator"
     """Cost critic: what it is trained on, the cost indicator (indicator), the mean of the env's constraint signals (mean), or one of them by name (cost_hazards, cost_vases_contact, cost_vases_displace, cost_vases_velocity)."""
     per: bool = False
@@ -221,10 +250,30 @@ class TrainConfig:
         if algorithm.needs_cost and self.env not in POINTGOAL_ENVS:
             raise ConfigError(f"--algo {self.algo} learns from costs, and --env {self.env} has none; valid: "
                               f"{', '.join(POINTGOAL_ENVS)}")
+        if self.safety_layer:
+            if not algorithm.deterministic_actor:
+                raise ConfigError(f"--safety-layer corrects a deterministic actor's actions, and --algo {self.algo} "
+                                  f"has none; valid: {', '.join(a.name for a in REGISTRY.values() if a.deterministic_actor)}")
+            if self.env not in SAFETY_LAYER_ENVS:
+                raise ConfigError(f"--safety-layer needs the continuous constraint signals of a task with hazards, and "
+                                  f"--env {self.env} has none; valid: {', '.join(SAFETY_LAYER_ENVS)}")
+        for name in ("safety_pretrain_steps", "safety_pretrain_envs", "safety_fit_updates", "safety_batch_size"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"--{_flag(name)} must be a positive integer, got {getattr(self, name)}")
+        if not self.safety_lr > 0:
+            raise ConfigError(f"--safety-lr must be positive, got {self.safety_lr}")
+        for name in ("safety_margin", "safety_lookahead"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(self, name)}")
+        if not self.safety_hidden or any(h <= 0 for h in self.safety_hidden):
+            raise ConfigError(f"--safety-hidden must be positive layer sizes, got {list(self.safety_hidden)}")
+        if self.safety_layer and self.safety_batch_size > self.safety_pretrain_steps:
+            raise ConfigError(f"--safety-batch-size {self.safety_batch_size} is larger than the pre-training's "
+                              f"{self.safety_pretrain_steps} transitions (--safety-pretrain-steps)")
         if self.cost_signal not in COST_SIGNALS:
             raise ConfigError(f"unknown --cost-signal {self.cost_signal!r}; valid: {', '.join(COST_SIGNALS)}")
         for name, valid in (("search", SEARCH_MODES), ("search_critic", ("q1", "min")),
-                            ("spgr_normalizer", ("q_astar", "q_mu"))):
+                            ("spgr_normalizer", ("q_astar", "q_mu")), ("lambda_method", ("adam", "pid"))):
             if getattr(self, name) not in valid:
                 raise ConfigError(f"unknown --{_flag(name)} {getattr(self, name)!r}; valid: {', '.join(valid)}")
         for name in ("steps", "seeds", "num_envs", "batch_size", "buffer_size", "eval_every", "spg_samples",
@@ -296,7 +345,7 @@ def validate_hparams(hp: HParams) -> HParams:
     for name in ("cost_critic_lr", "lambda_lr"):
         if not getattr(hp, name) > 0:
             raise ConfigError(f"--{_flag(name)} must be positive, got {getattr(hp, name)}")
-    for name in ("cost_limit", "lambda_init"):
+    for name in ("cost_limit", "lambda_init", "pid_kp", "pid_ki", "pid_kd"):
         if not getattr(hp, name) >= 0:
             raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(hp, name)}")
     for name in ("sigma2_decay_steps", "expl_decay_steps"):
@@ -369,7 +418,7 @@ def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None,
     unknown = set(merged) - set(TRAIN_FIELDS) - set(HPARAM_FIELDS)
     if unknown:
         raise ConfigError(f"unknown settings {sorted(unknown)}")
-    for key in ("actor_hidden", "critic_hidden"):
+    for key in ("actor_hidden", "critic_hidden", "safety_hidden"):
         if key in merged:
             merged[key] = tuple(int(h) for h in merged[key])
     train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS})

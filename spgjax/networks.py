@@ -82,3 +82,42 @@ def make_networks(obs_size: int, action_size: int, actor_hidden: Sequence[int] =
 
     return Networks(actor_init=actor_init, actor_apply=actor.apply, critic_init=critic_init,
                     critic_apply=critic_apply, num_critics=num_critics, q1_apply=q1_apply)
+
+
+class Sensitivity(nn.Module):
+    """g(s; w) of one constraint (the Safety Layer's eq. 5.3): how its signal changes per unit of each action
+    component. Hidden ReLU layers, a linear output of size A."""
+
+    hidden: Sequence[int]
+    action_size: int
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        x = obs
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        return nn.Dense(self.action_size)(x)
+
+
+class SensitivityNetworks(NamedTuple):
+    """K independent g(s; w_i), one per constraint, their parameters stacked on a leading axis K."""
+
+    init: callable  # key -> params [K, ...]
+    apply: callable  # (params, obs [..., O]) -> g [..., K, A]
+    num_constraints: int
+
+
+def make_sensitivity_networks(obs_size: int, action_size: int, num_constraints: int,
+                              hidden: Sequence[int] = (10, 10)) -> SensitivityNetworks:
+    """Dalal et al. 2018 fit one network per constraint; the default [10, 10] is the public re-implementations'."""
+    model = Sensitivity(hidden=tuple(hidden), action_size=action_size)
+    dummy_obs = jnp.zeros((1, obs_size))
+
+    def init(key):
+        return jax.vmap(lambda k: model.init(k, dummy_obs))(jax.random.split(key, num_constraints))
+
+    def apply(params, obs):
+        g = jax.vmap(model.apply, in_axes=(0, None))(params, obs)  # [K, ..., A]
+        return jnp.moveaxis(g, 0, -2)
+
+    return SensitivityNetworks(init=init, apply=apply, num_constraints=num_constraints)

@@ -123,3 +123,61 @@ def multiplier_loss(multiplier: jax.Array, episode_cost: jax.Array, cost_limit: 
     cost J_c exceeds the budget d and lowers it below (the caller clamps lambda at 0). J_c carries no gradient."""
     chex.assert_rank([multiplier, episode_cost, cost_limit], 0)
     return -multiplier * jax.lax.stop_gradient(episode_cost - cost_limit)
+
+
+def safety_projection(action: jax.Array, values: jax.Array, sensitivities: jax.Array,
+                      bound: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The Safety Layer's closed-form correction of one action (Dalal et al. 2018; thesis eq. 5.4-5.6).
+
+    With the linear model c_i(s') ~ c_i(s) + g_i(s)^T a of each constraint i (eq. 5.3), the problem
+
+        a* = argmin_a 1/2 |a - mu(s)|^2   s.t.  c_i(s) + g_i(s)^T a <= d_i  for all i                (5.4)
+
+    is solved under the assumption that at most one constraint is active:
+
+        lambda_i = max(0, (c_i(s) + g_i(s)^T mu(s) - d_i) / (g_i(s)^T g_i(s)))                         (5.6)
+        i* = argmax_i lambda_i,   a* = mu(s) - lambda_i* g_i*(s)                                       (5.5)
+
+    a* lies on constraint i*'s boundary (its predicted value is d_i*), and is ``action`` itself when no
+    constraint is predicted violated. Where several constraints are active the projection onto i* can raise
+    another's predicted value (tests/test_safety_layer.py shows a case): the one-active assumption is the
+    method's. A constraint whose g_i is 0 cannot be corrected and gets lambda_i = 0. No clipping here: the
+    caller clips a* to the action box, which the paper's closed form ignores.
+
+    Args:
+      action: [A] mu(s), the action to correct.
+      values: [K] c_i(s).
+      sensitivities: [K, A] g_i(s).
+      bound: [K] or scalar d_i.
+    Returns:
+      (a* [A], lambda_i* scalar, i* int32 scalar).
+    """
+    chex.assert_rank(action, 1)
+    chex.assert_rank(values, 1)
+    chex.assert_rank(sensitivities, 2)
+    chex.assert_equal_shape_prefix([values, sensitivities], 1)
+    chex.assert_axis_dimension(sensitivities, 1, action.shape[0])
+    violation = values + sensitivities @ action - bound  # [K]
+    norm2 = jnp.sum(jnp.square(sensitivities), axis=-1)
+    multipliers = jnp.where(norm2 > 0, jnp.maximum(violation, 0.0) / jnp.where(norm2 > 0, norm2, 1.0), 0.0)
+    index = jnp.argmax(multipliers).astype(jnp.int32)
+    multiplier = multipliers[index]
+    return action - multiplier * sensitivities[index], multiplier, index
+
+
+def pid_multiplier(integral: jax.Array, previous_cost: jax.Array, episode_cost: jax.Array, cost_limit: jax.Array,
+                   kp: jax.Array, ki: jax.Array, kd: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """One update of the PID Lagrange multiplier (Stooke, Achiam and Abbeel 2020, Alg. 2), without its
+    exponential smoothing of the proportional and derivative terms (J_c is already a moving average):
+
+        e = J_c - d
+        I <- max(0, I + K_i e)
+        lambda = max(0, K_p e + I + K_d max(0, J_c - J_c_prev))
+
+    Returns (lambda, I). Nothing carries a gradient.
+    """
+    chex.assert_rank([integral, previous_cost, episode_cost, cost_limit, kp, ki, kd], 0)
+    error = episode_cost - cost_limit
+    integral = jnp.maximum(0.0, integral + ki * error)
+    derivative = jnp.maximum(0.0, episode_cost - previous_cost)
+    return jax.lax.stop_gradient(jnp.maximum(0.0, kp * error + integral + kd * derivative)), jax.lax.stop_gradient(integral)

@@ -22,6 +22,7 @@ class Algorithm:
     # Settings applied under anything the user sets explicitly (config.resolve), with their sources commented.
     defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     needs_cost: bool = False  # it learns from the env's costs (a constrained env only)
+    deterministic_actor: bool = True  # an actor mu(s) whose actions a Safety Layer can correct (--safety-layer)
 
 
 _OFF_POLICY = "spgjax.agents.offpolicy:make_agent"
@@ -75,5 +76,11 @@ def agent_factory(name: str) -> Callable[..., Any]:
 
 
 def make_agent(config, env, seed_axis: str | None = None):
-    """The ``agents.base.Agent`` of ``config.algo`` for ``env`` (a ``spgjax.envs.VecEnv``)."""
-    return agent_factory(config.algo)(config, env, seed_axis)
+    """The ``agents.base.Agent`` of ``config.algo`` for ``env`` (a ``spgjax.envs.VecEnv``), under a Safety Layer
+    where ``config.safety_layer``."""
+    agent = agent_factory(config.algo)(config, env, seed_axis)
+    if config.safety_layer:
+        from spgjax.agents.safety_layer import with_safety_layer
+
+        agent = with_safety_layer(agent, config, env, seed_axis)
+    return agent

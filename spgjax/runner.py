@@ -491,7 +491,8 @@ def _history(config_path: str, config: TrainConfig, changed: dict[str, float] | 
 # fields (zeros: a resumed reward-only run never reads them) and the cost hyperparameters (the template holds
 # the resumed run's config values).
 OPTIONAL_FIELDS = ("replay.data.cost", "replay.data.constraints", "hparams.cost_gamma", "hparams.cost_critic_lr",
-                   "hparams.cost_limit", "hparams.lambda_init", "hparams.lambda_lr")
+                   "hparams.cost_limit", "hparams.lambda_init", "hparams.lambda_lr", "hparams.pid_kp", "hparams.pid_ki",
+                   "hparams.pid_kd", "agent.multiplier.integral", "agent.multiplier.previous_cost")
 
 
 def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hparams, agent):

@@ -12,6 +12,15 @@ def get_path(tree, path: str):
     return tree
 
 
+def has_path(tree, path: str) -> bool:
+    """Whether every field of a dotted path exists (a reward-only agent has no "agent.multiplier")."""
+    for name in path.split("."):
+        if not dataclasses.is_dataclass(tree) or name not in {f.name for f in dataclasses.fields(tree)}:
+            return False
+        tree = getattr(tree, name)
+    return True
+
+
 def set_path(tree, path: str, value):
     """``tree`` with the field at a dotted path replaced, level by level."""
     head, _, rest = path.partition(".")

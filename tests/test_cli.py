@@ -57,6 +57,8 @@ def kill_at_checkpoint(args, out, step, env=None):
     (["--algo", "td3-lag", "--env", "halfcheetah"], "has none"),
     (["--algo", "ddpg-lag", "--env", "pointgoal1", "--cost-limit", "-1"], "--cost-limit"),
     (["--algo", "td3-lag", "--env", "pointgoal1", "--cost-signal", "vase"], "vase"),
+    (["--algo", "ddpg", "--env", "pointgoal0", "--safety-layer"], "--safety-layer needs"),
+    (["--algo", "ddpg", "--env", "pointgoal1", "--safety-layer", "--safety-hidden", "0"], "--safety-hidden"),
 ])
 def test_bad_input_one_line_exit_2(args, needle, tmp_path):
     out = tmp_path / "out"

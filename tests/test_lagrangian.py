@@ -61,7 +61,8 @@ def test_cost_critic_learns_the_analytic_value(cost_gamma, signal, scale):
 def _multiplier(value=0.0, lr=0.05):
     value = jnp.float32(value)
     return MultiplierState(value=value, opt_state=init_optimizer(value, lr),
-                           recent_costs=jnp.zeros((RECENT_EPISODES,), jnp.float32), episodes_seen=jnp.int32(0))
+                           recent_costs=jnp.zeros((RECENT_EPISODES,), jnp.float32), episodes_seen=jnp.int32(0),
+                           integral=value, previous_cost=jnp.float32(0.0))
 
 
 def test_multiplier_rises_above_the_limit_and_falls_back_to_zero():
@@ -111,11 +112,12 @@ def test_lagrangian_actor_loss_known_values():
     assert float(jax.grad(ops.multiplier_loss)(jnp.float32(1.0), jnp.float32(40.0), jnp.float32(25.0))) == -15.0
 
 
-@pytest.mark.parametrize("algo", ["ddpg-lag", "td3-lag"])
-def test_deterministic_vmapped_and_resumable(algo, tmp_path):
+@pytest.mark.parametrize("algo, method", [("ddpg-lag", "adam"), ("td3-lag", "pid")])
+def test_deterministic_vmapped_and_resumable(algo, method, tmp_path):
     """Two runs of the same seed agree exactly; the seed vmapped beside another gives the same state to float
     rounding; a state checkpointed after one chunk and restored continues as the uninterrupted run."""
-    overrides = dict(steps=600, eval_every=300, warmup_steps=150, lambda_lr=0.01, lambda_init=0.1)
+    overrides = dict(steps=600, eval_every=300, warmup_steps=150, lambda_lr=0.01, lambda_init=0.1,
+                     lambda_method=method)
     config, hparams = probe_config(algo, **{**COST_PROBE, **overrides})
     trainer = make_train(config, env=VecEnv(CostlyAction(), config.episode_length))
     init, chunk = jax.jit(trainer.init), jax.jit(trainer.chunk)
@@ -141,3 +143,29 @@ def test_deterministic_vmapped_and_resumable(algo, tmp_path):
     jax.tree.map(lambda v, x: np.testing.assert_allclose(v[0], x, rtol=1e-4, atol=1e-5),
                  (vstate.agent.agent.actor_params, vstate.agent.cost_critic.params, vstate.agent.multiplier.value),
                  (a.agent.agent.actor_params, a.agent.cost_critic.params, a.agent.multiplier.value))
+
+
+def test_pid_multiplier_against_a_numpy_reference():
+    """--lambda-method pid on a scripted stream (one episode ending every other step, costs 40 then 0) equals
+    the controller computed by hand in numpy, and stays put on steps where no episode ended."""
+    kp, ki, kd, limit = 0.1, 0.01, 0.01, 25.0
+    m = _multiplier(value=0.0)
+    step = jax.jit(lambda m, e: observe_episodes(m, e, jnp.float32(limit), jnp.bool_(True), "pid",
+                                                 (jnp.float32(kp), jnp.float32(ki), jnp.float32(kd))))
+    integral, previous, costs, expected, got = 0.0, None, [], [], []
+    for t in range(40):
+        ends = t % 2 == 0
+        cost = 40.0 if t < 20 else 0.0
+        m = step(m, EndedEpisodes(ended=jnp.array([float(ends)]), episode_return=jnp.zeros(1),
+                                  episode_cost=jnp.array([cost])))
+        if ends:
+            costs.append(cost)
+            j = np.mean(costs[-RECENT_EPISODES:])
+            error = j - limit
+            integral = max(0.0, integral + ki * error)
+            lam = max(0.0, kp * error + integral + kd * max(0.0, j - (j if previous is None else previous)))
+            previous = j
+        expected.append(lam)
+        got.append(float(m.value))
+    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-6)
+    assert max(got) > 1.0 and got[-1] == 0.0

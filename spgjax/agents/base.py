@@ -8,11 +8,14 @@ arguments of the loop:
     act(state, obs [n, O], key, noise_std) -> (action [n, A], metrics)
     update(state, batch, weights [B], hparams, key) -> (state, metrics, priorities [B])
     observe(state, episodes, hparams, trained) -> (state, metrics)     optional: after every env step
+    correct(state, obs [n, O], action [n, A]) -> (action [n, A], metrics)   optional: a filter on every action
 
 ``act`` without a key is the deterministic policy (evaluation); the loop passes a key and its exploration
 schedule's value when collecting. ``observe`` sees the training episodes that ended at each env step
 (``EndedEpisodes``) and whether the warm-up is over: what a Lagrange multiplier, updated from the recent
-episode cost, needs. Metrics are named dicts of ``Metric``; the loop averages each over a chunk
+episode cost, needs. ``correct``, where an agent has it, is applied by the loop to every action it executes,
+in collection (the warm-up's uniform actions too) and in evaluation: what a Safety Layer is. The executed
+policy is therefore ``correct(act(...))``. Metrics are named dicts of ``Metric``; the loop averages each over a chunk
 by its weight and writes it to metrics.csv under its own name, so a new quantity is added where it is
 computed and nowhere else.
 """
@@ -60,6 +63,7 @@ class Agent(NamedTuple):
     # (optax.inject_hyperparams), e.g. {"actor_lr": "actor_opt_state"}: what --resume --actor-lr changes.
     learning_rates: dict[str, str]
     observe: Callable[[Any, "EndedEpisodes", Any, jax.Array], tuple[Any, Metrics]] | None = None
+    correct: Callable[[Any, jax.Array, jax.Array], tuple[jax.Array, Metrics]] | None = None
 
 
 class EndedEpisodes(NamedTuple):

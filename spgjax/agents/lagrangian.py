@@ -8,7 +8,9 @@ Lagrangian methods; the field's standard comparison for safe off-policy RL, not 
   otherwise DDPG's or TD3's update unchanged (``offpolicy.make_update``).
 - lambda >= 0 is stepped by Adam once per environment step after the warm-up on -lambda (J_c - d)
   (``ops.multiplier_loss``), J_c the mean cost of the last ``RECENT_EPISODES`` finished training episodes and
-  d ``--cost-limit``; before any episode has finished it stays where it is.
+  d ``--cost-limit``; before any episode has finished it stays where it is. ``--lambda-method pid`` sets it
+  instead by Stooke et al.'s PID controller (``ops.pid_multiplier``), at each env step after the warm-up where
+  a training episode ended (J_c is new only then).
 
 Everything is a field of ``LagrangianState``, so the loop, the checkpoints and the seed vmap carry it unchanged.
 """
@@ -44,6 +46,8 @@ class MultiplierState:
     opt_state: Any  # Adam's, on the unconstrained value (lambda is clamped after each step)
     recent_costs: jax.Array  # float32 [RECENT_EPISODES]: a ring of the latest finished episodes' costs
     episodes_seen: jax.Array  # int32: finished training episodes so far (the ring's write position)
+    integral: jax.Array  # float32: the PID controller's integral term I (--lambda-method pid; unused by adam)
+    previous_cost: jax.Array  # float32: J_c after the latest env step where an episode ended (0 before any)
 
 
 @struct.dataclass
@@ -85,10 +89,12 @@ def recent_episode_cost(multiplier: MultiplierState) -> jax.Array:
 
 
 def observe_episodes(multiplier: MultiplierState, episodes: EndedEpisodes, cost_limit: jax.Array,
-                     step: jax.Array) -> MultiplierState:
+                     step: jax.Array, method: str = "adam", gains: tuple = ()) -> MultiplierState:
     """Record the episodes that ended in this env step, then (where ``step`` and J_c exists) take one Adam step
-    of lambda on -lambda (J_c - d), clamping at 0."""
+    of lambda on -lambda (J_c - d), clamping at 0; or, with ``method="pid"`` and ``gains`` (K_p, K_i, K_d),
+    where an episode ended in this step, one update of the PID controller."""
     ended = episodes.ended > 0
+    seen_before = multiplier.episodes_seen
     slots = (multiplier.episodes_seen + jnp.cumsum(ended) - 1) % RECENT_EPISODES
     # Envs whose episode did not end write out of range (dropped). Where more than RECENT_EPISODES end in one
     # step, the ring keeps RECENT_EPISODES of them.
@@ -97,6 +103,16 @@ def observe_episodes(multiplier: MultiplierState, episodes: EndedEpisodes, cost_
     multiplier = multiplier.replace(recent_costs=recent,
                                     episodes_seen=multiplier.episodes_seen + jnp.sum(ended).astype(jnp.int32))
     episode_cost = recent_episode_cost(multiplier)
+    if method == "pid":
+        any_ended = jnp.any(ended)
+        take = step & any_ended
+        # The derivative term compares with J_c as it was after the previous episode's end (none: no change).
+        previous = jnp.where(seen_before > 0, multiplier.previous_cost, episode_cost)
+        value, integral = ops.pid_multiplier(multiplier.integral, previous, jnp.nan_to_num(episode_cost), cost_limit,
+                                             *gains)
+        return multiplier.replace(value=jnp.where(take, value, multiplier.value),
+                                  integral=jnp.where(take, integral, multiplier.integral),
+                                  previous_cost=jnp.where(any_ended, episode_cost, multiplier.previous_cost))
     stepped, opt_state, _, _ = gradient_step(lambda value: (ops.multiplier_loss(value, jnp.nan_to_num(episode_cost),
                                                                                 cost_limit), None),
                                              multiplier.value, multiplier.opt_state)
@@ -149,7 +165,7 @@ def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
                                         opt_state=init_optimizer(params, hparams.cost_critic_lr)),
             multiplier=MultiplierState(value=value, opt_state=init_optimizer(value, hparams.lambda_lr),
                                        recent_costs=jnp.zeros((RECENT_EPISODES,), jnp.float32),
-                                       episodes_seen=jnp.int32(0)))
+                                       episodes_seen=jnp.int32(0), integral=value, previous_cost=jnp.float32(0.0)))
 
     def cost_critic_loss(params, batch, targets, weights):
         qc = cost_networks.critic_apply(params, batch.obs, batch.action)[0]  # [B]
@@ -176,7 +192,8 @@ def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
         return state, metrics, priorities
 
     def observe(state: LagrangianState, episodes: EndedEpisodes, hparams, trained: jax.Array):
-        multiplier = observe_episodes(state.multiplier, episodes, hparams.cost_limit, trained)
+        multiplier = observe_episodes(state.multiplier, episodes, hparams.cost_limit, trained, config.lambda_method,
+                                      (hparams.pid_kp, hparams.pid_ki, hparams.pid_kd))
         episode_cost = recent_episode_cost(multiplier)
         metrics = {"lambda": metric(multiplier.value),
                    "recent_episode_cost": metric(jnp.nan_to_num(episode_cost), jnp.isfinite(episode_cost))}

@@ -54,6 +54,7 @@ VASE_STATE = ("vases_qpos", "vases_qvel", "vase_slot", "vase_overflow")  # in st
 COST_COMPONENTS = POINTGOAL_CONSTRAINTS  # the order of VecEnv.constraint_names and Transition.constraints
 LIDAR_GROUPS = ("goal", "hazards", "vases")
 SENSOR_SIZE = 12  # accelerometer, velocimeter, gyro, magnetometer (3 each)
+SENSOR_VELOCIMETER = 3  # where the velocimeter (body-frame linear velocity) starts in the observation
 
 
 @dataclasses.dataclass(frozen=True)
@@ -261,6 +262,37 @@ def hazard_cost(robot_xy: jax.Array, hazards_xy: jax.Array, size: float) -> jax.
     return jnp.sum(jnp.where(d <= size, size - d, 0.0))
 
 
+def keepout_signals(lidar: jax.Array, velocity_xy: jax.Array, keepout: jax.Array, lookahead: jax.Array,
+                    max_dist: float = 3.0) -> jax.Array:
+    """The Safety Layer's constraint signals of one lidar group, one per bin (c_b <= 0 is safe).
+
+        d_b = D (1 - lidar_b)                        the nearest object's distance in bin b's direction
+        v_b = v_x cos(theta_b) + v_y sin(theta_b)    the robot's speed towards bin b's centre, theta_b
+        c_b = keepout - (d_b - lookahead v_b)        the keep-out minus the distance predicted lookahead ahead
+
+    The reading of an object's own bin is its exact distance (``pseudo_lidar``'s v = (D - d) / D); its two
+    neighbours read less (aliasing), which makes every c_b continuous as objects cross bins. One step of the
+    point robot moves it about 0.63 mm per unit of thrust, so c_b's one-step change with the action would be
+    almost nil without the velocity term: through v_b the action's effect on the next step's velocity enters
+    c_b(s') multiplied by ``lookahead``.
+
+    Args:
+      lidar: [B] one group's readings (robot frame).
+      velocity_xy: [2] the velocimeter's x (forward) and y (left), m/s.
+      keepout: scalar, the distance the robot's centre must keep from an object's centre, margin included (m).
+      lookahead: scalar, seconds.
+    Returns:
+      [B] signals.
+    """
+    if lidar.ndim != 1 or velocity_xy.shape != (2,):
+        raise ValueError(f"keepout_signals: lidar [B] and velocity_xy [2], got {lidar.shape}, {velocity_xy.shape}")
+    bins = lidar.shape[0]
+    theta = (jnp.arange(bins) + 0.5) * (2 * jnp.pi / bins)
+    distance = max_dist * (1.0 - lidar)
+    towards = velocity_xy[0] * jnp.cos(theta) + velocity_xy[1] * jnp.sin(theta)
+    return keepout - (distance - lookahead * towards)
+
+
 def _first_valid(key: jax.Array, lo, hi, tries: int, placed_xy: jax.Array, placed_keepout: jax.Array,
                  keepout: float) -> tuple[jax.Array, jax.Array]:
     """One object by rejection sampling: ``tries`` uniform candidates in [lo, hi]^2 at once, the first valid.
@@ -424,6 +456,37 @@ class PointGoal(_BraxEnv):
     @property
     def observation_size(self) -> int:
         return self.config.observation_size
+
+    # The Safety Layer's signals (spgjax/agents/safety_layer.py): for each costed group with a lidar, one per
+    # bin (``keepout_signals``), computed from the observation alone, so that the layer sees at act time
+    # exactly what it was fitted on. Level 1: 16 hazard bins; level 2: 16 hazard and 16 vase bins.
+    @property
+    def safety_signal_names(self) -> tuple[str, ...]:
+        return tuple(f"{group}_bin{b}" for group, _, _ in self._safety_groups() for b in range(self.config.lidar_bins))
+
+    def _safety_groups(self) -> list[tuple[str, int, float]]:
+        """(name, offset of its lidar in the observation, keep-out distance before the margin) per costed group."""
+        cfg = self.config
+        groups, offset = [], SENSOR_SIZE + cfg.lidar_bins  # after the sensors and the goal lidar
+        if cfg.num_hazards:
+            if cfg.hazards_costed:
+                # A hazard costs while the robot's centre is within hazard_size of the hazard's centre.
+                groups.append(("hazard", offset, cfg.hazard_size))
+            offset += cfg.lidar_bins
+        if cfg.vases_observed and cfg.num_vases and cfg.vases_costed:
+            # A vase can touch the robot while their centres are within the robot's reach (its front box ends
+            # 0.15 m ahead of its centre) plus the vase's half-diagonal: no contact is possible beyond.
+            groups.append(("vase", offset, 0.15 + float(np.sqrt(2.0)) * cfg.vase_size))
+        return groups
+
+    def safety_signals(self, obs: jax.Array, margin: jax.Array, lookahead: jax.Array) -> jax.Array:
+        """The Safety Layer's signals of one observation [O], [S] (``safety_signal_names``); c <= 0 is safe.
+        ``margin`` (m) widens every keep-out; ``lookahead`` (s) is ``keepout_signals``'."""
+        velocity = obs[SENSOR_VELOCIMETER:SENSOR_VELOCIMETER + 2]
+        bins = self.config.lidar_bins
+        parts = [keepout_signals(obs[offset:offset + bins], velocity, keep + margin, lookahead,
+                                 self.config.lidar_max_dist) for _, offset, keep in self._safety_groups()]
+        return jnp.concatenate(parts) if parts else jnp.zeros((0,), obs.dtype)
 
     @property
     def action_size(self) -> int:

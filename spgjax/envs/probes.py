@@ -154,5 +154,32 @@ class CostlyAction(_Probe):
         return self._costly(action[0], jnp.where(action[0] > 0, 1.0, 0.0), 1.0, 1)
 
 
+class SafetyCorridor(_Probe):
+    """obs = x, starting at 0; x' = x + 0.1 a; reward a; cost indicator 1 where x' > 0.5; termination after 10
+    steps. Unconstrained, the best policy is a = 1 (x reaches 1.0, costing the last 5 steps). Its Safety Layer
+    signal c(s) = x - (0.5 - margin) changes by exactly g^T a with g = 0.1 (``g``), so a fitted g must recover
+    it, and the layer's correction keeps x <= 0.5 - margin: no cost."""
+
+    g = 0.1
+    limit = 0.5
+    episode_steps = 10
+    safety_signal_names = ("x_limit",)
+
+    def _corridor(self, x, reward, t):
+        state = self._state(x, reward, jnp.where(t >= self.episode_steps, 1.0, 0.0), t)
+        return state.replace(info={**state.info, "cost": (x > self.limit).astype(jnp.float32)})
+
+    def reset(self, key):
+        return self._corridor(jnp.float32(0.0), 0.0, 0)
+
+    def step(self, state, action):
+        t = state.info["t"] + 1
+        return self._corridor(state.obs[0] + self.g * action[0], action[0], t)
+
+    def safety_signals(self, obs, margin, lookahead):
+        del lookahead  # the dynamics have no velocity
+        return obs[:1] - (self.limit - margin)
+
+
 PROBES = {cls.__name__: cls for cls in (ConstantReward, ObservationReward, TwoStep, ActionReward, Endless, Countdown)}
-COST_PROBES = {cls.__name__: cls for cls in (CostCountdown, CostlyAction)}
+COST_PROBES = {cls.__name__: cls for cls in (CostCountdown, CostlyAction, SafetyCorridor)}

@@ -99,6 +99,17 @@ class VecEnv:
         missing = [name for name in self.constraint_names if name not in info]
         if missing:
             raise ValueError(f"{type(env).__name__} names constraint signals its state.info lacks: {missing}")
+        # The Safety Layer's signals c_i(s) <= 0, functions of the observation (``env.safety_signals(obs [O],
+        # margin, lookahead) -> [S]``): PointGoal's keep-out margins per lidar bin. None for the Brax envs.
+        self.safety_signal_names: tuple[str, ...] = tuple(getattr(env, "safety_signal_names", ()))
+
+    def safety_signals(self, obs: jax.Array, margin: jax.Array, lookahead: jax.Array) -> jax.Array:
+        """The Safety Layer's signals of observations [..., O], [..., S] (``safety_signal_names``)."""
+        if not self.safety_signal_names:
+            raise ValueError(f"{type(self.env).__name__} has no safety signals for a Safety Layer")
+        flat = obs.reshape((-1, obs.shape[-1]))
+        signals = jax.vmap(self.env.safety_signals, in_axes=(0, None, None))(flat, margin, lookahead)
+        return signals.reshape(obs.shape[:-1] + signals.shape[-1:])
 
     def step_cost(self, core) -> jax.Array:
         """The cost indicator of a batch of brax states ([n]; zeros for envs without costs)."""

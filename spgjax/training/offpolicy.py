@@ -170,7 +170,10 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         noise_std = linear_schedule(hp.expl_noise, hp.expl_noise_end, hp.expl_decay_steps, after_warmup)
         noisy, _ = agent_fns.act(state.agent, obs, noise_key, noise_std)
         # Warm-up: uniform random actions for the first warmup_steps environment steps.
-        return jnp.where(state.env_steps < config.warmup_steps, uniform, noisy)
+        action = jnp.where(state.env_steps < config.warmup_steps, uniform, noisy)
+        if agent_fns.correct is None:
+            return action, {}
+        return agent_fns.correct(state.agent, obs, action)
 
     def gradient_updates(agent, replay_state: ReplayState, hparams, key: jax.Array):
         """config.updates_per_iter updates; their metrics summed as (sum of value x weight, sum of weight)."""
@@ -190,7 +193,7 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
 
     def iteration(state: TrainState, _):
         key, action_key, env_key, update_key = jax.random.split(state.key, 4)
-        action = collect_action(state, action_key)
+        action, corrected = collect_action(state, action_key)
         obs = state.env.core.obs
         env_state, step = env.step(state.env, action, env_key, seed_axis)
         replay_state = replay.add(state.replay, Transition(obs=obs, action=action, reward=step.reward,
@@ -220,20 +223,23 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         # Exact under any_across: env_steps starts at 0 and grows by num_envs in every seed, so all seeds leave
         # their warm-up at the same iteration. (A per-seed select here would copy the whole replay buffer.)
         ended = step.ended
-        observed = {name: Metric(value=m.value * m.weight, weight=m.weight) for name, m in observed.items()}
+        observed = {name: Metric(value=m.value * m.weight, weight=m.weight)
+                    for name, m in {**observed, **corrected}.items()}
         out = dict(metrics={**metrics, **observed}, ended=jnp.sum(ended),
                    ended_return=jnp.sum(ended * step.episode_return), ended_cost=jnp.sum(ended * step.episode_cost))
         new_state = state.replace(agent=agent, replay=replay_state, env=env_state, key=key, env_steps=env_steps)
         return new_state, out
 
     def evaluate(agent, key: jax.Array, episodes: int) -> EvalResult:
-        """The agent's deterministic policy (``act`` without a key) on ``episodes`` vectorised test episodes
-        of episode_length steps."""
+        """The agent's deterministic policy (``act`` without a key, then ``correct`` where the agent has it) on
+        ``episodes`` vectorised test episodes of episode_length steps."""
         eval_state = env.reset(key, episodes)
 
         def body(carry, _):
             env_state, alive, total, total_cost = carry
             action, _ = agent_fns.act(agent, env_state.core.obs)
+            if agent_fns.correct is not None:
+                action, _ = agent_fns.correct(agent, env_state.core.obs, action)
             core = jax.vmap(env.env.step)(env_state.core, action)
             # where, not alive * reward: an env stepped past its end may give nan or inf, and 0 * nan is nan.
             total = total + jnp.where(alive > 0, core.reward, 0.0)
@@ -287,6 +293,8 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
                 zeros = jnp.zeros((n_envs,))
                 metrics.update(agent_fns.observe(state.agent, EndedEpisodes(zeros, zeros, zeros), state.hparams,
                                                  jnp.bool_(True))[1])
+            if agent_fns.correct is not None:
+                metrics.update(collect_action(state, key)[1])
             return metrics
 
         if seed_axis is None:
