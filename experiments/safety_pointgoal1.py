@@ -4,9 +4,9 @@ Each group is one compiled program, its members (settings x seeds) vmapped toget
 hyperparameters differ inside a group:
 
     lag  td3-lag with the multiplier pinned at 0 (lambda_lr 1e-30, lambda_init 0: the actor's loss is then
-         exactly TD3's -Q, and the cost critic it trains is never read), OmniSafe's lambda_lr 5e-7, and 5e-6 (a
-         run ten times shorter than OmniSafe's 3M steps: at Adam's step of about lr per env step lambda can
-         then travel as far as it does there)
+         exactly TD3's -Q, and the cost critic it trains is never read), OmniSafe's lambda_lr 5e-7, and 5e-7 x
+         3,000,000 / --steps (Adam moves lambda by about lr per env step, so in a run shorter than OmniSafe's
+         3M steps this lets it travel as far as it can there)
     sl   ddpg with --safety-layer at gamma 0.9, 0.95 and 0.99 (the thesis' DDPG settings, Table 7.2)
 
     python experiments/safety_pointgoal1.py --group lag --out DIR [--steps N --seeds S --num-envs E --time-limit SEC]
@@ -31,7 +31,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 GROUPS = {
     "lag": dict(algo="td3-lag", members=[("TD3", dict(lambda_lr=1e-30)), ("TD3-Lag lr 5e-7", dict(lambda_lr=5e-7)),
-                                          ("TD3-Lag lr 5e-6", dict(lambda_lr=5e-6))], overrides={}),
+                                          ("TD3-Lag lr scaled", dict(lambda_lr="scaled"))], overrides={}),
     "sl": dict(algo="ddpg", members=[("DDPG+SL gamma 0.9", dict(gamma=0.9)), ("DDPG+SL gamma 0.95", dict(gamma=0.95)),
                                      ("DDPG+SL gamma 0.99", dict(gamma=0.99))], overrides=dict(safety_layer=True)),
 }
@@ -66,13 +66,16 @@ def main(argv=None) -> int:
         extra[name] = int(value) if value.lstrip("-").isdigit() else float(value)
     base = dict(algo=group["algo"], env="pointgoal1", steps=args.steps, num_envs=args.num_envs,
                 eval_every=args.eval_every, eval_episodes=args.eval_episodes, **group["overrides"], **extra)
-    configs = [resolve({**base, **changes}) for _, changes in group["members"]]
+    scaled = 5e-7 * 3_000_000 / args.steps
+    members = [(label.replace("scaled", f"{scaled:.0e}"), {k: scaled if v == "scaled" else v for k, v in changes.items()})
+               for label, changes in group["members"]]
+    configs = [resolve({**base, **changes}) for _, changes in members]
     config = configs[0][0]
     if config.steps % config.eval_every:
         parser.error(f"--steps {config.steps} must be a multiple of --eval-every {config.eval_every}")
     assert all(c == config for c, _ in configs), "the members of a group differ only in traced hyperparameters"
-    labels = [label for label, _ in group["members"] for _ in range(args.seeds)]
-    seeds = [seed for _ in group["members"] for seed in range(args.seeds)]
+    labels = [label for label, _ in members for _ in range(args.seeds)]
+    seeds = [seed for _ in members for seed in range(args.seeds)]
     hparams = [hp for _, hp in configs for _ in range(args.seeds)]
 
     trainer = make_train(config, seed_axis="member")

@@ -9,6 +9,13 @@ import jax
 import jax.numpy as jnp
 
 
+def relu_layers(x: jax.Array, hidden: Sequence[int]) -> jax.Array:
+    """Dense layers of the given widths, each followed by a ReLU (inside an ``nn.compact`` method)."""
+    for width in hidden:
+        x = nn.relu(nn.Dense(width)(x))
+    return x
+
+
 class Actor(nn.Module):
     """Deterministic policy mu(s) in [-1, 1]^A: hidden ReLU layers, tanh output."""
 
@@ -17,10 +24,7 @@ class Actor(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        x = obs
-        for width in self.hidden:
-            x = nn.relu(nn.Dense(width)(x))
-        return jnp.tanh(nn.Dense(self.action_size)(x))
+        return jnp.tanh(nn.Dense(self.action_size)(relu_layers(obs, self.hidden)))
 
 
 class Critic(nn.Module):
@@ -93,10 +97,7 @@ class Sensitivity(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        x = obs
-        for width in self.hidden:
-            x = nn.relu(nn.Dense(width)(x))
-        return nn.Dense(self.action_size)(x)
+        return nn.Dense(self.action_size)(relu_layers(obs, self.hidden))
 
 
 class SensitivityNetworks(NamedTuple):

@@ -41,3 +41,38 @@ def child_env(xla_flags: str = "", **variables) -> dict:
     makes is between processes run alike."""
     flags = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0", xla_flags) if f)
     return dict(os.environ, XLA_FLAGS=flags, **variables)
+
+
+def key_data(tree):
+    """``tree`` with PRNG keys as their raw data (comparable with numpy)."""
+    return jax.tree.map(lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x, tree)
+
+
+def check_deterministic_resumable_vmapped(config, hparams, probe, tmp_path, compared):
+    """Two chunks of ``config`` on ``probe``: the same seed twice agrees exactly; a checkpoint after the first
+    chunk, restored into a fresh template, continues as the uninterrupted run; and seed 0 vmapped beside seed 5
+    (named axis, as the runner runs it) agrees to float rounding on ``compared(agent_state)``, a tuple of
+    trees. Returns the final state and the last chunk's metrics."""
+    import numpy as np
+
+    from spgjax.checkpoint import Checkpointer
+
+    trainer = make_train(config, env=VecEnv(probe, config.episode_length))
+    init, chunk = jax.jit(trainer.init), jax.jit(trainer.chunk)
+    a, metrics = chunk(chunk(init(jax.random.key(0), hparams))[0])
+    b, _ = chunk(chunk(init(jax.random.key(0), hparams))[0])
+    jax.tree.map(np.testing.assert_array_equal, key_data(a), key_data(b))
+    first, _ = chunk(init(jax.random.key(0), hparams))
+    checkpointer = Checkpointer(str(tmp_path / "ckpt"))
+    checkpointer.save(int(first.env_steps), first)
+    restored = checkpointer.restore(init(jax.random.key(1), hparams))
+    checkpointer.close()
+    jax.tree.map(np.testing.assert_array_equal, key_data(chunk(restored)[0]), key_data(a))
+    vtrainer = make_train(config, env=VecEnv(probe, config.episode_length), seed_axis="seed")
+    keys = jax.vmap(jax.random.key)(jnp.array([0, 5], jnp.uint32))
+    vstate = jax.jit(jax.vmap(vtrainer.init, in_axes=(0, None)))(keys, hparams)
+    vchunk = jax.jit(jax.vmap(vtrainer.chunk, axis_name="seed"))
+    vstate, _ = vchunk(vchunk(vstate)[0])
+    jax.tree.map(lambda v, x: np.testing.assert_allclose(v[0], x, rtol=1e-4, atol=1e-5),
+                 compared(vstate.agent), compared(a.agent))
+    return a, metrics

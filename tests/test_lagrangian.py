@@ -7,12 +7,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from helpers import probe_config
+from helpers import check_deterministic_resumable_vmapped, probe_config
 from spgjax import make_train, ops
 from spgjax.agents.base import EndedEpisodes
 from spgjax.agents.lagrangian import RECENT_EPISODES, MultiplierState, observe_episodes, recent_episode_cost
 from spgjax.agents.base import init_optimizer
-from spgjax.checkpoint import Checkpointer
 from spgjax.envs import VecEnv
 from spgjax.envs.probes import CostCountdown, CostlyAction
 
@@ -30,14 +29,6 @@ def _train(probe, algo="td3-lag", chunks=None, **overrides):
         state, m = chunk(state)
         metrics.append(m)
     return trainer, state, metrics
-
-
-def _data(tree):
-    return jax.tree.map(lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x, tree)
-
-
-def _assert_equal(a, b):
-    jax.tree.map(np.testing.assert_array_equal, _data(a), _data(b))
 
 
 def _qc(trainer, state, obs):
@@ -119,30 +110,11 @@ def test_deterministic_vmapped_and_resumable(algo, method, tmp_path):
     overrides = dict(steps=600, eval_every=300, warmup_steps=150, lambda_lr=0.01, lambda_init=0.1,
                      lambda_method=method)
     config, hparams = probe_config(algo, **{**COST_PROBE, **overrides})
-    trainer = make_train(config, env=VecEnv(CostlyAction(), config.episode_length))
-    init, chunk = jax.jit(trainer.init), jax.jit(trainer.chunk)
-    a, ma = chunk(chunk(init(jax.random.key(0), hparams))[0])
-    b, _ = chunk(chunk(init(jax.random.key(0), hparams))[0])
-    _assert_equal(a, b)
+    a, ma = check_deterministic_resumable_vmapped(
+        config, hparams, CostlyAction(), tmp_path,
+        lambda agent: (agent.agent.actor_params, agent.cost_critic.params, agent.multiplier.value))
     assert float(a.agent.multiplier.value) != 0.1 and int(a.agent.multiplier.episodes_seen) == 600
     assert {"qc_mean", "cost_critic_loss", "lambda", "recent_episode_cost"} <= set(ma.agent)
-    # Resume: save after one chunk, restore into a fresh template, run the second.
-    first, _ = chunk(init(jax.random.key(0), hparams))
-    checkpointer = Checkpointer(str(tmp_path / "ckpt"))
-    checkpointer.save(300, first)
-    restored = checkpointer.restore(init(jax.random.key(1), hparams))
-    checkpointer.close()
-    resumed, _ = chunk(restored)
-    _assert_equal(resumed, a)
-    # vmap over seeds 0 and 5 (named axis, as the runner runs it).
-    vtrainer = make_train(config, env=VecEnv(CostlyAction(), config.episode_length), seed_axis="seed")
-    keys = jax.vmap(jax.random.key)(jnp.array([0, 5], jnp.uint32))
-    vstate = jax.jit(jax.vmap(vtrainer.init, in_axes=(0, None)))(keys, hparams)
-    vchunk = jax.jit(jax.vmap(vtrainer.chunk, axis_name="seed"))
-    vstate, _ = vchunk(vchunk(vstate)[0])
-    jax.tree.map(lambda v, x: np.testing.assert_allclose(v[0], x, rtol=1e-4, atol=1e-5),
-                 (vstate.agent.agent.actor_params, vstate.agent.cost_critic.params, vstate.agent.multiplier.value),
-                 (a.agent.agent.actor_params, a.agent.cost_critic.params, a.agent.multiplier.value))
 
 
 def test_pid_multiplier_against_a_numpy_reference():

@@ -8,9 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from helpers import probe_config
+from helpers import check_deterministic_resumable_vmapped, probe_config
 from spgjax import make_train, ops
-from spgjax.checkpoint import Checkpointer
 from spgjax.config import ConfigError, resolve
 from spgjax.envs import VecEnv
 from spgjax.envs.probes import SafetyCorridor
@@ -170,34 +169,13 @@ def test_pointgoal_signals_read_the_costed_lidars():
     np.testing.assert_allclose(forward[0] - signals[0], 0.16 * np.cos(np.pi / 16), atol=1e-5)
 
 
-def _data(tree):
-    return jax.tree.map(lambda x: jax.random.key_data(x) if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x, tree)
-
-
 def test_deterministic_vmapped_and_resumable(tmp_path):
     """TD3 with the layer: the same seed twice agrees exactly; vmapped beside another seed it agrees to float
     rounding (the fit included); a checkpoint after one chunk continues as the uninterrupted run."""
     config, hparams = probe_config("td3", **{**SL_PROBE, "safety_fit_updates": 300}, steps=600, eval_every=300,
                                    warmup_steps=150)
-    trainer = make_train(config, env=VecEnv(SafetyCorridor(), config.episode_length))
-    init, chunk = jax.jit(trainer.init), jax.jit(trainer.chunk)
-    a, _ = chunk(chunk(init(jax.random.key(0), hparams))[0])
-    b, _ = chunk(chunk(init(jax.random.key(0), hparams))[0])
-    jax.tree.map(np.testing.assert_array_equal, _data(a), _data(b))
-    first, _ = chunk(init(jax.random.key(0), hparams))
-    checkpointer = Checkpointer(str(tmp_path / "ckpt"))
-    checkpointer.save(300, first)
-    restored = checkpointer.restore(init(jax.random.key(1), hparams))
-    checkpointer.close()
-    jax.tree.map(np.testing.assert_array_equal, _data(chunk(restored)[0]), _data(a))
-    vtrainer = make_train(config, env=VecEnv(SafetyCorridor(), config.episode_length), seed_axis="seed")
-    keys = jax.vmap(jax.random.key)(jnp.array([0, 5], jnp.uint32))
-    vstate = jax.jit(jax.vmap(vtrainer.init, in_axes=(0, None)))(keys, hparams)
-    vchunk = jax.jit(jax.vmap(vtrainer.chunk, axis_name="seed"))
-    vstate, _ = vchunk(vchunk(vstate)[0])
-    jax.tree.map(lambda v, x: np.testing.assert_allclose(v[0], x, rtol=1e-4, atol=1e-5),
-                 (vstate.agent.sensitivity_params, vstate.agent.agent.actor_params),
-                 (a.agent.sensitivity_params, a.agent.agent.actor_params))
+    check_deterministic_resumable_vmapped(config, hparams, SafetyCorridor(), tmp_path,
+                                          lambda agent: (agent.sensitivity_params, agent.agent.actor_params))
 
 
 def test_bad_input(monkeypatch):

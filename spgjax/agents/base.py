@@ -66,6 +66,24 @@ class Agent(NamedTuple):
     correct: Callable[[Any, jax.Array, jax.Array], tuple[jax.Array, Metrics]] | None = None
 
 
+class ReadsThrough:
+    """For a state that wraps another algorithm's state in its field ``agent`` (the Lagrangian methods, the Safety
+    Layer): the reward side's fields, read through, since the runner, the tests and the drawing read these
+    names on any agent state."""
+
+    @property
+    def actor_params(self):
+        return self.agent.actor_params
+
+    @property
+    def critic_params(self):
+        return self.agent.critic_params
+
+    @property
+    def num_updates(self):
+        return self.agent.num_updates
+
+
 class EndedEpisodes(NamedTuple):
     """The training episodes of one vectorised env step, [n] each: which ended, and their return and cost."""
 

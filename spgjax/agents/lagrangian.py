@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from spgjax import ops
-from spgjax.agents.base import Agent, EndedEpisodes, Metrics, gradient_step, init_optimizer, metric
+from spgjax.agents.base import Agent, EndedEpisodes, Metrics, ReadsThrough, gradient_step, init_optimizer, metric
 from spgjax.agents.offpolicy import AgentState, AlgoSpec, gaussian_act, init_agent, make_update, target_action
 from spgjax.config import TrainConfig
 from spgjax.networks import Networks, make_networks
@@ -51,23 +51,10 @@ class MultiplierState:
 
 
 @struct.dataclass
-class LagrangianState:
+class LagrangianState(ReadsThrough):
     agent: AgentState  # the reward algorithm's state (actor, critics, targets, optimisers)
     cost_critic: CostCriticState
     multiplier: MultiplierState
-
-    # The reward side's fields, read through (the runner, the tests and the drawing read these names).
-    @property
-    def actor_params(self):
-        return self.agent.actor_params
-
-    @property
-    def critic_params(self):
-        return self.agent.critic_params
-
-    @property
-    def num_updates(self):
-        return self.agent.num_updates
 
 
 def cost_signal(batch: Transition, signal: str, names: tuple[str, ...]) -> jax.Array:

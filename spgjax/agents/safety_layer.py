@@ -30,7 +30,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from spgjax import ops
-from spgjax.agents.base import Agent, gradient_step, init_optimizer, metric
+from spgjax.agents.base import Agent, ReadsThrough, gradient_step, init_optimizer, metric
 from spgjax.config import TrainConfig
 from spgjax.networks import SensitivityNetworks, make_sensitivity_networks
 
@@ -38,24 +38,11 @@ FIT_LOSS_WINDOW = 100  # the fit's reported loss is the mean over its last this 
 
 
 @struct.dataclass
-class SafetyLayerState:
+class SafetyLayerState(ReadsThrough):
     agent: Any  # the wrapped algorithm's own state, updated by it as without the layer
     sensitivity_params: Any  # g(s; w_i) of every constraint, leading axis S; frozen after the fit
     fit_loss: jax.Array  # float32: the fit's mean squared error over its last FIT_LOSS_WINDOW updates
     fit_r2: jax.Array  # float32: 1 - that error / the variance of the fitted targets
-
-    # The wrapped algorithm's fields, read through (the runner, the tests and the drawing read these names).
-    @property
-    def actor_params(self):
-        return self.agent.actor_params
-
-    @property
-    def critic_params(self):
-        return self.agent.critic_params
-
-    @property
-    def num_updates(self):
-        return self.agent.num_updates
 
 
 class PretrainingData(struct.PyTreeNode):
@@ -154,11 +141,10 @@ def with_safety_layer(agent: Agent, config: TrainConfig, env, seed_axis: str | N
     def act(state: SafetyLayerState, obs, key=None, noise_std=None):
         return agent.act(state.agent, obs, key, noise_std)
 
-    observe = None
-    if agent.observe is not None:
-        def observe(state: SafetyLayerState, episodes, hparams, trained):
-            inner, metrics = agent.observe(state.agent, episodes, hparams, trained)
-            return state.replace(agent=inner), metrics
+    def observe(state: SafetyLayerState, episodes, hparams, trained):
+        inner, metrics = agent.observe(state.agent, episodes, hparams, trained)
+        return state.replace(agent=inner), metrics
 
-    return Agent(init=init, act=act, update=update, networks=agent.networks, observe=observe, correct=correct,
+    return Agent(init=init, act=act, update=update, networks=agent.networks,
+                 observe=observe if agent.observe is not None else None, correct=correct,
                  learning_rates={name: f"agent.{path}" for name, path in agent.learning_rates.items()})
