@@ -5,8 +5,9 @@ hyperparameters differ inside a group:
 
     lag  td3-lag with the multiplier pinned at 0 (lambda_lr 1e-30, lambda_init 0: the actor's loss is then
          exactly TD3's -Q, and the cost critic it trains is never read), OmniSafe's lambda_lr 5e-7, and 5e-7 x
-         3,000,000 / --steps (Adam moves lambda by about lr per env step, so in a run shorter than OmniSafe's
-         3M steps this lets it travel as far as it can there)
+         3,000,000 / --steps (Adam moves lambda by about lr per step, so in a run shorter than OmniSafe's 3M
+         steps this lets it travel further; spgjax steps it once per iteration of --num-envs env steps, so
+         with E envs it still travels E times less far than that)
     sl   ddpg with --safety-layer at gamma 0.9, 0.95 and 0.99 (the thesis' DDPG settings, Table 7.2)
 
     python experiments/safety_pointgoal1.py --group lag --out DIR [--steps N --seeds S --num-envs E --time-limit SEC]

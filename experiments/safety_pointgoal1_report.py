@@ -83,7 +83,7 @@ def curves(groups, path: str) -> None:
             steps = data[0, :, 0]
             for ax, col in zip(axes, (1, 2)):
                 values = data[:, :, col]
-                line, = ax.plot(steps, values.mean(axis=0), label=label)
+                line, = ax.plot(steps, values.mean(axis=0), marker="o", markersize=3, label=label)
                 ax.fill_between(steps, values.min(axis=0), values.max(axis=0), color=line.get_color(), alpha=0.15)
     axes[0].set(title="PointGoal1: test return", xlabel="env steps", ylabel="return (mean over test episodes)")
     axes[1].set(title="PointGoal1: test cost", xlabel="env steps", ylabel="episode cost (indicator sum)")

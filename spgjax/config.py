@@ -101,7 +101,7 @@ class HParams:
     lambda_init: float = 0.0
     """Lagrangian methods: the multiplier's initial value (OmniSafe's TD3-Lag and DDPG-Lag on PointGoal: 0)."""
     lambda_lr: float = 5e-7
-    """Lagrangian methods: Adam learning rate of the multiplier, stepped once per environment step after the warm-up on the loss -lambda (J_c - d), J_c the mean cost of the last 10 finished training episodes (OmniSafe's PointGoal1 setting: 5e-7)."""
+    """Lagrangian methods: Adam learning rate of the multiplier, stepped once per iteration (one step of the --num-envs envs) after the warm-up on the loss -lambda (J_c - d), J_c the mean cost of the last 10 finished training episodes (OmniSafe's PointGoal1 setting: 5e-7)."""
     pid_kp: float = 0.1
     """Lagrangian methods with --lambda-method pid: the proportional gain K_p (Stooke et al. 2020 and OmniSafe's CPPOPID: 0.1)."""
     pid_ki: float = 0.01
@@ -161,13 +161,13 @@ class TrainConfig:
     spgr_normalizer: Literal["q_astar", "q_mu"] = "q_astar"
     """SPGR+TD3: lambda's normaliser, mean |Q(s, a*)| (eq. 7.2) or mean |Q(s, mu(s))| (TD3+BC, the reference code)."""
     lambda_method: Literal["adam", "pid"] = "adam"
-    """Lagrangian methods: how lambda follows the recent episode cost J_c: adam (gradient steps on -lambda (J_c - d) every env step, OmniSafe's) or pid (Stooke et al. 2020's PID controller, lambda = max(0, K_p e + I + K_d max(0, J_c - J_c_prev)) with e = J_c - d, updated at each env step where a training episode ended)."""
+    """Lagrangian methods: how lambda follows the recent episode cost J_c: adam (a gradient step on -lambda (J_c - d) every iteration, one step of the --num-envs envs; OmniSafe's form) or pid (Stooke et al. 2020's PID controller, lambda = max(0, K_p e + I + K_d max(0, J_c - J_c_prev)) with e = J_c - d, updated at each iteration where a training episode ended)."""
     safety_layer: bool = False
     """Safety Layer (Dalal et al. 2018, thesis 5.4.1) on the algorithm's actions, in collection (warm-up included) and in evaluation: each is moved onto the boundary of the constraint with the largest multiplier, a = clip(a - lambda* g(s; w_i*)), where the linear model c_i(s') ~ c_i(s) + g(s; w_i)^T a predicts a violation; g is fitted before training on --safety-pretrain-steps uniform random steps and then frozen (pointgoal1 and pointgoal2; any algorithm with a deterministic actor)."""
     safety_pretrain_steps: int = 150_000
     """Safety Layer: environment steps of uniform random actions on which g is fitted, before training and not counted in --steps (the public re-implementations: about 150,000)."""
-    safety_pretrain_envs: int = 256
-    """Safety Layer: environments stepped in parallel in the pre-training phase (its steps are rounded up to a multiple)."""
+    safety_pretrain_envs: int = 64
+    """Safety Layer: environments stepped in parallel in the pre-training phase (its steps are rounded up to a multiple). On the CPU, vmapped batches of about a thousand level-1 envs (9 seeds x 128) hung in jaxlib 0.10.2's batched LAPACK Cholesky (spgjax/envs/pointgoal.py), where 128 and 72 ran."""
     safety_fit_updates: int = 10_000
     """Safety Layer: Adam updates of the fit of g, each on --safety-batch-size pre-training transitions drawn uniformly."""
     safety_batch_size: int = 256

@@ -7,7 +7,7 @@ arguments of the loop:
     init(key, hparams) -> state                                     hparams: the traced HParams
     act(state, obs [n, O], key, noise_std) -> (action [n, A], metrics)
     update(state, batch, weights [B], hparams, key) -> (state, metrics, priorities [B])
-    observe(state, episodes, hparams, trained) -> (state, metrics)     optional: after every env step
+    observe(state, episodes, hparams, trained) -> (state, metrics)     optional: after every vector env step
     correct(state, obs [n, O], action [n, A]) -> (action [n, A], metrics)   optional: a filter on every action
 
 ``act`` without a key is the deterministic policy (evaluation); the loop passes a key and its exploration

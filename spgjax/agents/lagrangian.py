@@ -6,10 +6,10 @@ Lagrangian methods; the field's standard comparison for safe off-policy RL, not 
   signal (``--cost-signal``); its target follows it whenever the actor's target does (TD3's delay).
 - The actor minimises (-Q(s, mu(s)) + lambda Q^c(s, mu(s))) / (1 + lambda) (``ops.lagrangian_actor_loss``),
   otherwise DDPG's or TD3's update unchanged (``offpolicy.make_update``).
-- lambda >= 0 is stepped by Adam once per environment step after the warm-up on -lambda (J_c - d)
+- lambda >= 0 is stepped by Adam once per iteration (one step of the num_envs envs) after the warm-up on -lambda (J_c - d)
   (``ops.multiplier_loss``), J_c the mean cost of the last ``RECENT_EPISODES`` finished training episodes and
   d ``--cost-limit``; before any episode has finished it stays where it is. ``--lambda-method pid`` sets it
-  instead by Stooke et al.'s PID controller (``ops.pid_multiplier``), at each env step after the warm-up where
+  instead by Stooke et al.'s PID controller (``ops.pid_multiplier``), at each iteration after the warm-up where
   a training episode ended (J_c is new only then).
 
 Everything is a field of ``LagrangianState``, so the loop, the checkpoints and the seed vmap carry it unchanged.
