@@ -34,15 +34,14 @@ from spgjax.agents.base import Agent, ReadsThrough, gradient_step, init_optimize
 from spgjax.config import TrainConfig
 from spgjax.networks import SensitivityNetworks, make_sensitivity_networks
 
-FIT_LOSS_WINDOW = 100  # the fit's reported loss is the mean over its last this many updates
+FIT_LOSS_WINDOW = 100  # the fit quality (fit_r2) uses the mean loss of its last this many updates
 
 
 @struct.dataclass
 class SafetyLayerState(ReadsThrough):
     agent: Any  # the wrapped algorithm's own state, updated by it as without the layer
     sensitivity_params: Any  # g(s; w_i) of every constraint, leading axis S; frozen after the fit
-    fit_loss: jax.Array  # float32: the fit's mean squared error over its last FIT_LOSS_WINDOW updates
-    fit_r2: jax.Array  # float32: 1 - that error / the variance of the fitted targets
+    fit_r2: jax.Array  # float32: 1 - the fit's final mean squared error / the variance of its targets
 
 
 class PretrainingData(struct.PyTreeNode):
@@ -78,10 +77,10 @@ def collect_pretraining(env, key: jax.Array, config: TrainConfig) -> Pretraining
 
 
 def fit_sensitivities(networks: SensitivityNetworks, key: jax.Array, data: PretrainingData,
-                      config: TrainConfig) -> tuple[Any, jax.Array, jax.Array]:
+                      config: TrainConfig) -> tuple[Any, jax.Array]:
     """Fit every g(s; w_i) by Adam on 1/(B S) sum_{b, i} (g_i(s_b)^T a_b - (c_i(s'_b) - c_i(s_b)))^2, batches of
-    ``config.safety_batch_size`` drawn uniformly. Returns (params, the mean loss of the last FIT_LOSS_WINDOW
-    updates, 1 - that loss / the variance of the targets, or 0 where they do not vary)."""
+    ``config.safety_batch_size`` drawn uniformly. Returns (params, 1 - the mean loss of the last FIT_LOSS_WINDOW
+    updates / the variance of the targets, or 0 where they do not vary)."""
     init_key, batches_key = jax.random.split(key)
     params = networks.init(init_key)
     opt_state = init_optimizer(params, config.safety_lr)
@@ -103,7 +102,7 @@ def fit_sensitivities(networks: SensitivityNetworks, key: jax.Array, data: Pretr
     fit_loss = jnp.mean(losses[-FIT_LOSS_WINDOW:])
     variance = jnp.mean(jnp.var(data.signal_change, axis=0))
     # 0 where the targets do not vary (nothing to explain); never nan, which the divergence guard would flag.
-    return params, fit_loss, jnp.where(variance > 0, 1.0 - fit_loss / jnp.where(variance > 0, variance, 1.0), 0.0)
+    return params, jnp.where(variance > 0, 1.0 - fit_loss / jnp.where(variance > 0, variance, 1.0), 0.0)
 
 
 def with_safety_layer(agent: Agent, config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
@@ -119,9 +118,9 @@ def with_safety_layer(agent: Agent, config: TrainConfig, env, seed_axis: str | N
     def init(key: jax.Array, hparams) -> SafetyLayerState:
         agent_key, data_key, fit_key = jax.random.split(key, 3)
         data = collect_pretraining(env, data_key, config)
-        params, fit_loss, fit_r2 = fit_sensitivities(networks, fit_key, data, config)
+        params, fit_r2 = fit_sensitivities(networks, fit_key, data, config)
         return SafetyLayerState(agent=agent.init(agent_key, hparams), sensitivity_params=params,
-                                fit_loss=fit_loss, fit_r2=fit_r2)
+                                fit_r2=fit_r2)
 
     def correct(state: SafetyLayerState, obs: jax.Array, action: jax.Array):
         values = env.safety_signals(obs, config.safety_margin, config.safety_lookahead)  # [n, S]

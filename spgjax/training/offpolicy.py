@@ -170,10 +170,12 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         noise_std = linear_schedule(hp.expl_noise, hp.expl_noise_end, hp.expl_decay_steps, after_warmup)
         noisy, _ = agent_fns.act(state.agent, obs, noise_key, noise_std)
         # Warm-up: uniform random actions for the first warmup_steps environment steps.
-        action = jnp.where(state.env_steps < config.warmup_steps, uniform, noisy)
-        if agent_fns.correct is None:
-            return action, {}
-        return agent_fns.correct(state.agent, obs, action)
+        return executed(state.agent, obs, jnp.where(state.env_steps < config.warmup_steps, uniform, noisy))
+
+    def executed(agent, obs: jax.Array, action: jax.Array):
+        """The action the env receives and the filter's metrics: ``action`` through the agent's ``correct``
+        where it has one (a Safety Layer), else unchanged."""
+        return (action, {}) if agent_fns.correct is None else agent_fns.correct(agent, obs, action)
 
     def gradient_updates(agent, replay_state: ReplayState, hparams, key: jax.Array):
         """config.updates_per_iter updates; their metrics summed as (sum of value x weight, sum of weight)."""
@@ -237,9 +239,7 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
 
         def body(carry, _):
             env_state, alive, total, total_cost = carry
-            action, _ = agent_fns.act(agent, env_state.core.obs)
-            if agent_fns.correct is not None:
-                action, _ = agent_fns.correct(agent, env_state.core.obs, action)
+            action, _ = executed(agent, env_state.core.obs, agent_fns.act(agent, env_state.core.obs)[0])
             core = jax.vmap(env.env.step)(env_state.core, action)
             # where, not alive * reward: an env stepped past its end may give nan or inf, and 0 * nan is nan.
             total = total + jnp.where(alive > 0, core.reward, 0.0)
