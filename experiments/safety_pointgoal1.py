@@ -9,8 +9,10 @@ hyperparameters differ inside a group:
          steps this lets it travel further; spgjax steps it once per iteration of --num-envs env steps, so
          with E envs it still travels E times less far than that)
     sl   ddpg with --safety-layer at gamma 0.9, 0.95 and 0.99 (the thesis' DDPG settings, Table 7.2)
+    ddpg the same three DDPG runs with no Safety Layer, so that the layer's effect on cost is read against
+         the same agent unguarded (the layer is a static setting, hence a group of its own)
 
-    python experiments/safety_pointgoal1.py --group lag --out DIR [--steps N --seeds S --num-envs E --time-limit SEC]
+    python experiments/safety_pointgoal1.py --group lag|sl|ddpg --out DIR [--steps N --seeds S --num-envs E --time-limit SEC]
 
 Writes DIR/<group>/metrics.csv (one row per member, seed and evaluation, flushed after each chunk) and
 DIR/<group>/final.json (the final evaluation of every member and seed). With --time-limit the run stops
@@ -35,6 +37,8 @@ GROUPS = {
                                           ("TD3-Lag lr scaled", dict(lambda_lr="scaled"))], overrides={}),
     "sl": dict(algo="ddpg", members=[("DDPG+SL gamma 0.9", dict(gamma=0.9)), ("DDPG+SL gamma 0.95", dict(gamma=0.95)),
                                      ("DDPG+SL gamma 0.99", dict(gamma=0.99))], overrides=dict(safety_layer=True)),
+    "ddpg": dict(algo="ddpg", members=[("DDPG gamma 0.9", dict(gamma=0.9)), ("DDPG gamma 0.95", dict(gamma=0.95)),
+                                       ("DDPG gamma 0.99", dict(gamma=0.99))], overrides={}),
 }
 
 

@@ -39,6 +39,8 @@ COST_SIGNALS: tuple[str, ...] = ("indicator", "mean") + POINTGOAL_CONSTRAINTS
 ONLY_GENERALIZED: tuple[str, ...] = ("swimmer",)
 BACKENDS: tuple[str, ...] = ("auto", "spring", "positional", "generalized", "mjx")
 SEARCH_MODES: tuple[str, ...] = ("sequential", "parallel", "chunked")
+COST_TESTS: tuple[str, ...] = ("relative", "threshold", "literal")  # Safe-SPG's readings of eq. 5.11
+SAFE_OBJECTIVES: tuple[str, ...] = ("dpg", "spg", "spgr")
 
 
 class ConfigError(ValueError):
@@ -108,6 +110,14 @@ class HParams:
     """Lagrangian methods with --lambda-method pid: the integral gain K_i (0.01, as there)."""
     pid_kd: float = 0.01
     """Lagrangian methods with --lambda-method pid: the derivative gain K_d (0.01, as there)."""
+    safe_delta1: float = 0.05
+    """Safe-SPG: delta1 at the start of the run, how much lower than the current best's Q a candidate's Q may be and still be accepted (thesis 7.4.2: 0.05 at stage 1, 0.09 at stage 2). delta1 = kappa delta2 (eq. 5.10) with delta2 fixed at --safe-delta1 / --kappa-start, so delta1 falls with kappa."""
+    kappa_start: float = 0.9
+    """Safe-SPG: kappa of delta1 = kappa delta2 (eq. 5.10) at the start, falling linearly to --kappa-end over --kappa-decay-steps (thesis 7.4.2: 0.9 -> 0.5)."""
+    kappa_end: float = 0.5
+    """Safe-SPG: kappa at the end of its decay (thesis 7.4.2: 0.5)."""
+    kappa_decay_steps: float = 0.0
+    """Safe-SPG: gradient updates over which kappa falls to --kappa-end (0: the run's number of gradient updates, "through the course of training", thesis 7.4.2)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -180,6 +190,12 @@ class TrainConfig:
     """Safety Layer: metres added to every keep-out distance of PointGoal's signals (hazard radius 0.2; a vase's reach 0.29), room for the linear model's error and the lidar's 22.5 degree bins."""
     safety_lookahead: float = 0.16
     """Safety Layer: seconds of look-ahead in PointGoal's signals, which keep the distance predicted at the current velocity this far ahead: 0.16 s is the time top speed (1.5 m/s) takes to cover the braking distance (0.24 m), and it makes the action's one-step effect on a signal about 25 times the 0.63 mm of the position alone."""
+    cost_test: Literal["relative", "threshold", "literal"] = "relative"
+    """Safe-SPG: the search's cost test of a candidate against the current best, Q^c(s, cand) < Q^c(s, best) - delta2 (relative), Q^c(s, cand) < delta2 (threshold), or Q^c(s, cand) < Q(s, best) - delta2 (literal: eq. 5.11 as the thesis prints it, a cost value against a reward value)."""
+    safe_objective: Literal["dpg", "spg", "spgr"] = "spg"
+    """Safe-SPG: the actor's objective, DDPG's max Q(s, mu(s)) (dpg, eq. 5.12 as the thesis presents it: the searched a* then does not enter the actor's loss), SPG's regression onto the safe a* (spg, eq. 4.3), or SPGR's (spgr, eq. 7.1)."""
+    actor_warmup_updates: int = 0
+    """Gradient updates of the critics (reward and cost) before the actor's first, after the --warmup-steps of random actions (Bounded Transfer Learning's stage 1 lets the cost critic fit before Safe-SPG's search consults it); the critics' targets follow them meanwhile."""
     cost_signal: str = "indicator"
     """Cost critic: what it is trained on, the cost indicator (indicator), the mean of the env's constraint signals (mean), or one of them by name (cost_hazards, cost_vases_contact, cost_vases_displace, cost_vases_velocity)."""
     per: bool = False
@@ -273,7 +289,8 @@ class TrainConfig:
         if self.cost_signal not in COST_SIGNALS:
             raise ConfigError(f"unknown --cost-signal {self.cost_signal!r}; valid: {', '.join(COST_SIGNALS)}")
         for name, valid in (("search", SEARCH_MODES), ("search_critic", ("q1", "min")),
-                            ("spgr_normalizer", ("q_astar", "q_mu")), ("lambda_method", ("adam", "pid"))):
+                            ("spgr_normalizer", ("q_astar", "q_mu")), ("lambda_method", ("adam", "pid")),
+                            ("cost_test", COST_TESTS), ("safe_objective", SAFE_OBJECTIVES)):
             if getattr(self, name) not in valid:
                 raise ConfigError(f"unknown --{_flag(name)} {getattr(self, name)!r}; valid: {', '.join(valid)}")
         for name in ("steps", "seeds", "num_envs", "batch_size", "buffer_size", "eval_every", "spg_samples",
@@ -282,7 +299,7 @@ class TrainConfig:
             value = getattr(self, name)
             if value <= 0:
                 raise ConfigError(f"--{_flag(name)} must be a positive integer, got {value}")
-        for name in ("warmup_steps", "checkpoint_every", "seed", "critic_action_layer"):
+        for name in ("warmup_steps", "checkpoint_every", "seed", "critic_action_layer", "actor_warmup_updates"):
             if getattr(self, name) is not None and getattr(self, name) < 0:
                 raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(self, name)}")
         for name in ("actor_hidden", "critic_hidden"):
@@ -348,7 +365,12 @@ def validate_hparams(hp: HParams) -> HParams:
     for name in ("cost_limit", "lambda_init", "pid_kp", "pid_ki", "pid_kd"):
         if not getattr(hp, name) >= 0:
             raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(hp, name)}")
-    for name in ("sigma2_decay_steps", "expl_decay_steps"):
+    if not 0 < hp.kappa_end <= hp.kappa_start <= 1:
+        raise ConfigError(f"--kappa-end and --kappa-start must satisfy 0 < end <= start <= 1, got {hp.kappa_end} "
+                          f"and {hp.kappa_start}")
+    if not hp.safe_delta1 >= 0:
+        raise ConfigError(f"--safe-delta1 must be >= 0, got {hp.safe_delta1}")
+    for name in ("sigma2_decay_steps", "expl_decay_steps", "kappa_decay_steps"):
         if not getattr(hp, name) >= 0:
             raise ConfigError(f"--{_flag(name)} must be >= 0 (0: the length of the run), got {getattr(hp, name)}")
     for name in ("expl_noise", "expl_noise_end", "target_noise", "target_noise_clip"):
@@ -378,13 +400,13 @@ ALGO_DEFAULTS: dict[str, dict[str, Any]] = {a.name: dict(a.defaults) for a in AL
 TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig))
 HPARAM_FIELDS = tuple(f.name for f in dataclasses.fields(HParams))
 # Schedule lengths whose default (0) is the length of the run; a preset's fixed value is capped to it.
-RUN_LENGTH_FIELDS = ("sigma2_decay_steps", "per_beta_steps", "expl_decay_steps")
+RUN_LENGTH_FIELDS = ("sigma2_decay_steps", "per_beta_steps", "expl_decay_steps", "kappa_decay_steps")
 
 
 def run_lengths(train: TrainConfig) -> dict[str, float]:
     """The length of the run in the unit of each schedule of RUN_LENGTH_FIELDS (at least 1)."""
     updates = max(1, train.total_updates)
-    return {"sigma2_decay_steps": float(updates), "per_beta_steps": updates,
+    return {"sigma2_decay_steps": float(updates), "per_beta_steps": updates, "kappa_decay_steps": float(updates),
             "expl_decay_steps": float(max(1, train.steps - train.warmup_steps))}
 
 

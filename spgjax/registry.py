@@ -65,6 +65,16 @@ ALGORITHMS += (
     Algorithm("td3-lag", "TD3-Lag (TD3 with a cost critic and a Lagrange multiplier; OmniSafe)", "off-policy",
               _LAGRANGIAN, _TD3, needs_cost=True),
 )
+ALGORITHMS += (
+    # Safe-SPG (thesis 5.4.2.1, Alg. 6) with SPG's networks and critic (Table 7.2) and the settings of its
+    # experiments (7.4.2): M = 16, gamma_c 0.4 (the best of 0.4 / 0.55 / 0.65 at stage 1, and "preferably less
+    # than 0.5" at level 2), delta1 0.05 and actor lr 1e-3 (stage 1, the thesis' first Safe-SPG stage).
+    Algorithm("safe-spg", "Safe-SPG (thesis Alg. 6): SPG's search with a cost critic's test", "off-policy",
+              "spgjax.agents.safe_spg:make_agent", dict(
+                  actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1,
+                  policy_delay=1, target_smoothing=False, batch_size=64, actor_lr=1e-3, critic_lr=1e-4,
+                  spg_samples=16, sigma2_start=1.0, cost_gamma=0.4, safe_delta1=0.05), needs_cost=True),
+)
 REGISTRY: dict[str, Algorithm] = {a.name: a for a in ALGORITHMS}
 ALGOS: tuple[str, ...] = tuple(REGISTRY)
 

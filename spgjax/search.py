@@ -1,7 +1,9 @@
-"""The SPG action search (thesis Alg. 4, offline Gaussian exploration) as one per-state op.
+"""The SPG action searches as per-state ops: SPG's (thesis Alg. 4, offline Gaussian exploration) and Safe-SPG's
+(Alg. 6, offline Gaussian safe exploration).
 
-``spg_search`` works on one state; callers vmap it across the batch, which turns each critic evaluation
-into one batched call over the minibatch (and, in parallel rounds, over B x M candidates at once).
+``spg_search`` and ``safe_spg_search`` work on one state; callers vmap them across the batch, which turns each
+critic evaluation into one batched call over the minibatch (and, in parallel rounds, over B x M candidates at
+once).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 SEARCH_MODES = ("sequential", "parallel", "chunked")
+COST_TESTS = ("relative", "threshold", "literal")
 
 
 class SearchResult(NamedTuple):
@@ -83,6 +86,100 @@ def spg_search(q_fn: Callable[[jax.Array], jax.Array], policy_action: jax.Array,
 
     (best, q_best), _ = jax.lax.scan(round_, (best, q_best), noise, unroll=bool(unroll))
     return SearchResult(action=best, improved=q_best > q_start, q_start=q_start, q_best=q_best)
+
+
+class SafeSearchResult(NamedTuple):
+    action: jax.Array  # a*: [A]
+    improved: jax.Array  # bool: some candidate was accepted, so a* is not mu(s) (Q(s, a*) may be below Q(s, mu(s)))
+    q_start: jax.Array  # Q(s, mu(s))
+    q_best: jax.Array  # Q(s, a*)
+    qc_best: jax.Array  # Q^c(s, a*)
+    cost_rejected: jax.Array  # bool: at some acceptance decision the candidate with the highest Q passed the
+    #                           reward test and failed the cost test
+
+
+def cost_test_holds(test: str, qc_candidate: jax.Array, qc_best: jax.Array, q_best: jax.Array,
+                    delta2: jax.Array) -> jax.Array:
+    """Safe-SPG's cost test of a candidate against the current best (thesis eq. 5.11, Alg. 6 lines 4 and 10).
+
+    The thesis prints it as Q^c(s, cand) < Q(s, best) - delta2, a cost value against a reward value. Three
+    readings (``test``):
+        relative:   Q^c(s, cand) < Q^c(s, best) - delta2   ("the Q-value could be a bit lower, but the cost should
+                                                           then be lower as well", 5.4.2.1)
+        threshold:  Q^c(s, cand) < delta2                 (the "bounded area on the Q^c value by a threshold",
+                                                           5.4.2.2)
+        literal:    Q^c(s, cand) < Q(s, best) - delta2     (as printed)
+    Shapes broadcast (candidates [n] against scalars).
+    """
+    if test == "relative":
+        return qc_candidate < qc_best - delta2
+    if test == "threshold":
+        return qc_candidate < delta2
+    if test == "literal":
+        return qc_candidate < q_best - delta2
+    raise ValueError(f"unknown cost test {test!r}; valid: {', '.join(COST_TESTS)}")
+
+
+def safe_spg_search(q_fn: Callable[[jax.Array], jax.Array], qc_fn: Callable[[jax.Array], jax.Array],
+                    policy_action: jax.Array, stored_action: jax.Array, noise: jax.Array, sigma2: jax.Array,
+                    rounds: int, delta1: jax.Array, delta2: jax.Array, cost_test: str = "relative",
+                    unroll: bool = False) -> SafeSearchResult:
+    """Safe-SPG's search (thesis Alg. 6): SPG's hill climbing where a candidate is accepted when
+
+        Q(s, cand) > Q(s, best) - delta1   and   the cost test holds (``cost_test_holds``)                (5.11)
+
+        best <- mu(s);  if accepted(a_buf): best <- a_buf
+        for k in 1..K:  cand_j = clip(best + sigma eps_kj, -1, 1), j = 1..M/K
+                        among the accepted cand_j, the one of highest Q becomes best (none: best stays)
+        a* = best
+
+    With K = M (one candidate a round) this is Alg. 6 line by line; with K < M each round accepts the best
+    accepted candidate of its M/K, as SPG's chunked search takes the best of its round. delta1 = 0 with a cost
+    test that always holds is SPG's search (``spg_search``). Alg. 6's line 13 ("if Q(s_t, best)") is
+    incomplete; here a* = best always, so a row where nothing was accepted has a* = mu(s) and gives no
+    regression gradient, as in SPG. Candidates are clipped to the action bounds before they are scored, as in
+    ``spg_search``.
+
+    Args:
+      q_fn, qc_fn: a -> Q(s, a) and a -> Q^c(s, a) for this state, for actions [..., A] (returning [...]).
+      policy_action, stored_action: mu(s) and the replay buffer's action, [A].
+      noise: standard normal draws, [M, A]; M a multiple of ``rounds``.
+      sigma2: the search variance, scalar.
+      rounds: K, a static int.
+      delta1, delta2: the reward margin and the cost margin (or threshold), scalars.
+      cost_test: relative | threshold | literal (static).
+      unroll: unroll the K rounds (same result; ``spg_search`` says why).
+    """
+    chex.assert_rank([policy_action, stored_action, noise, sigma2, delta1, delta2], [1, 1, 2, 0, 0, 0])
+    chex.assert_equal_shape([policy_action, stored_action])
+    num_samples, action_size = noise.shape
+    chex.assert_equal(action_size, policy_action.shape[0])
+    policy_action = jax.lax.stop_gradient(policy_action)
+    starts = jnp.stack([policy_action, stored_action])
+    (q_start, q_stored), (qc_start, qc_stored) = q_fn(starts), qc_fn(starts)
+    reward_ok = q_stored > q_start - delta1
+    take = reward_ok & cost_test_holds(cost_test, qc_stored, qc_start, q_start, delta2)
+    carry = (jnp.where(take, stored_action, policy_action), jnp.where(take, q_stored, q_start),
+             jnp.where(take, qc_stored, qc_start), take, reward_ok & ~take)
+    noise = noise.reshape(rounds, num_samples // rounds, action_size)
+    sigma = jnp.sqrt(sigma2)
+
+    def round_(carry, round_noise):
+        best, q_best, qc_best, moved, rejected = carry
+        candidates = jnp.clip(best[None] + sigma * round_noise, -1.0, 1.0)  # [M/K, A]
+        q_candidates, qc_candidates = q_fn(candidates), qc_fn(candidates)  # [M/K] each
+        reward_ok = q_candidates > q_best - delta1
+        accepted = reward_ok & cost_test_holds(cost_test, qc_candidates, qc_best, q_best, delta2)
+        j = jnp.argmax(jnp.where(accepted, q_candidates, -jnp.inf))
+        take = accepted[j]
+        top = jnp.argmax(q_candidates)
+        rejected = rejected | (reward_ok[top] & ~accepted[top])
+        return (jnp.where(take, candidates[j], best), jnp.where(take, q_candidates[j], q_best),
+                jnp.where(take, qc_candidates[j], qc_best), moved | take, rejected), None
+
+    (best, q_best, qc_best, moved, rejected), _ = jax.lax.scan(round_, carry, noise, unroll=bool(unroll))
+    return SafeSearchResult(action=best, improved=moved, q_start=q_start, q_best=q_best, qc_best=qc_best,
+                            cost_rejected=rejected)
 
 
 def linear_schedule(start: jax.Array, end: jax.Array, steps: jax.Array, t: jax.Array) -> jax.Array:

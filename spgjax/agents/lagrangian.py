@@ -1,9 +1,9 @@
 """DDPG-Lag and TD3-Lag: the reward algorithm, a cost critic and a Lagrange multiplier (OmniSafe's off-policy
 Lagrangian methods; the field's standard comparison for safe off-policy RL, not in the thesis).
 
-- The cost critic Q^c(s, a) has its own network, Adam optimiser and target, and is fitted on
-  y_c = c + gamma_c (1 - d) Q^c'(s', mu'(s')) (``ops.td_target``) with c the cost indicator or a constraint
-  signal (``--cost-signal``); its target follows it whenever the actor's target does (TD3's delay).
+- The cost critic Q^c(s, a) (``agents.cost_critic``) has its own network, Adam optimiser and target, and is
+  fitted on y_c = c + gamma_c (1 - d) Q^c'(s', mu'(s')) with c the cost indicator or a constraint signal
+  (``--cost-signal``); its target follows it whenever the actor's target does (TD3's delay).
 - The actor minimises (-Q(s, mu(s)) + lambda Q^c(s, mu(s))) / (1 + lambda) (``ops.lagrangian_actor_loss``),
   otherwise DDPG's or TD3's update unchanged (``offpolicy.make_update``).
 - lambda >= 0 is stepped by Adam once per iteration (one step of the num_envs envs) after the warm-up on -lambda (J_c - d)
@@ -24,20 +24,14 @@ import jax.numpy as jnp
 from flax import struct
 
 from spgjax import ops
-from spgjax.agents.base import Agent, EndedEpisodes, Metrics, ReadsThrough, gradient_step, init_optimizer, metric
+from spgjax.agents.base import Agent, EndedEpisodes, ReadsThrough, gradient_step, init_optimizer, metric
+from spgjax.agents.cost_critic import CostCriticState, make_cost_critic
 from spgjax.agents.offpolicy import AgentState, AlgoSpec, gaussian_act, init_agent, make_update, target_action
 from spgjax.config import TrainConfig
 from spgjax.networks import Networks, make_networks
 from spgjax.replay import Transition
 
 RECENT_EPISODES = 10  # OmniSafe's window for J_c
-
-
-@struct.dataclass
-class CostCriticState:
-    params: Any
-    target_params: Any
-    opt_state: Any
 
 
 @struct.dataclass
@@ -55,16 +49,6 @@ class LagrangianState(ReadsThrough):
     agent: AgentState  # the reward algorithm's state (actor, critics, targets, optimisers)
     cost_critic: CostCriticState
     multiplier: MultiplierState
-
-
-def cost_signal(batch: Transition, signal: str, names: tuple[str, ...]) -> jax.Array:
-    """The per-transition cost the cost critic is trained on, [B]: the indicator, the mean of the env's
-    constraint signals, or the one named."""
-    if signal == "indicator":
-        return batch.cost
-    if signal == "mean":
-        return jnp.mean(batch.constraints, axis=-1)
-    return batch.constraints[..., names.index(signal)]
 
 
 def recent_episode_cost(multiplier: MultiplierState) -> jax.Array:
@@ -119,7 +103,7 @@ def lagrangian_actor_loss(networks: Networks, cost_networks: Networks):
         actions = networks.actor_apply(actor_params, batch.obs)
         q1 = networks.q1_apply(critic_params, batch.obs, actions)
         qc = cost_networks.q1_apply(context["cost_critic_params"], batch.obs, actions)
-        return ops.lagrangian_actor_loss(q1, qc, context["multiplier"]), jnp.float32(jnp.nan)
+        return ops.lagrangian_actor_loss(q1, qc, context["multiplier"]), {}
 
     return loss
 
@@ -129,54 +113,33 @@ def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
     as the registry's settings make it (networks, TD3's delay and smoothing), with the cost critic and lambda."""
     networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
                              config.critic_action_layer, config.num_critics)
-    # One cost critic with the reward critic's layout (OmniSafe's DDPGLag and TD3Lag use one).
-    cost_networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
-                                  config.critic_action_layer, num_critics=1)
-    signal, constraint_names = config.cost_signal, env.constraint_names
-    if signal != "indicator" and signal not in constraint_names + (("mean",) if constraint_names else ()):
-        raise ValueError(f"--cost-signal {signal} is not a constraint signal of this env (it has: "
-                         f"{', '.join(constraint_names) or 'none'}); valid: indicator"
-                         + (", mean, " + ", ".join(constraint_names) if constraint_names else ""))
-    spec = AlgoSpec(config.algo, lagrangian_actor_loss(networks, cost_networks),
-                    target_smoothing=config.target_smoothing, policy_delay=config.policy_delay, searches=False)
+    cost_critic = make_cost_critic(config, env)
+    spec = AlgoSpec(config.algo, lagrangian_actor_loss(networks, cost_critic.networks),
+                    target_smoothing=config.target_smoothing, policy_delay=config.policy_delay)
     reward_update = make_update(spec, networks, seed_axis)
     base_act = gaussian_act(networks)
 
     def init(key: jax.Array, hparams) -> LagrangianState:
         agent_key, cost_key = jax.random.split(key)
-        params = cost_networks.critic_init(cost_key)
         value = jnp.asarray(hparams.lambda_init, jnp.float32)
         return LagrangianState(
             agent=init_agent(agent_key, networks, hparams.actor_lr, hparams.critic_lr),
-            cost_critic=CostCriticState(params=params, target_params=params,
-                                        opt_state=init_optimizer(params, hparams.cost_critic_lr)),
+            cost_critic=cost_critic.init(cost_key, hparams.cost_critic_lr),
             multiplier=MultiplierState(value=value, opt_state=init_optimizer(value, hparams.lambda_lr),
                                        recent_costs=jnp.zeros((RECENT_EPISODES,), jnp.float32),
                                        episodes_seen=jnp.int32(0), integral=value, previous_cost=jnp.float32(0.0)))
-
-    def cost_critic_loss(params, batch, targets, weights):
-        qc = cost_networks.critic_apply(params, batch.obs, batch.action)[0]  # [B]
-        return jnp.mean(weights * jnp.square(qc - targets)), qc
 
     def update(state: LagrangianState, batch: Transition, weights: jax.Array, hparams, key: jax.Array):
         cost_key, reward_key = jax.random.split(key)
         # The cost critic first, on the reward side's target actor (with TD3's smoothing where it is on).
         next_action = target_action(networks, spec, state.agent, batch, hparams, cost_key)
-        next_qc = cost_networks.q1_apply(state.cost_critic.target_params, batch.next_obs, next_action)
-        costs = cost_signal(batch, signal, constraint_names)
-        targets = jax.vmap(ops.td_target, in_axes=(0, 0, None, 0))(costs, batch.terminated, hparams.cost_gamma,
-                                                                    next_qc)
-        params, opt_state, qc_loss, qc = gradient_step(cost_critic_loss, state.cost_critic.params,
-                                                       state.cost_critic.opt_state, batch, targets, weights)
-        context = dict(cost_critic_params=params, multiplier=state.multiplier.value)
+        cost_state, cost_metrics = cost_critic.update(state.cost_critic, batch, weights, next_action,
+                                                      hparams.cost_gamma)
+        context = dict(cost_critic_params=cost_state.params, multiplier=state.multiplier.value)
         agent, metrics, priorities = reward_update(state.agent, batch, weights, hparams, reward_key, context)
         # The cost critic's target follows when the actor's does (every update but under TD3's delay).
-        actor_updated = metrics["actor_loss"].weight
-        target = ops.polyak(params, state.cost_critic.target_params, hparams.tau * actor_updated)
-        state = state.replace(agent=agent, cost_critic=CostCriticState(params=params, target_params=target,
-                                                                        opt_state=opt_state))
-        metrics: Metrics = {**metrics, "cost_critic_loss": metric(qc_loss), "qc_mean": metric(jnp.mean(qc))}
-        return state, metrics, priorities
+        cost_state = cost_critic.follow(cost_state, hparams.tau * metrics["actor_loss"].weight)
+        return state.replace(agent=agent, cost_critic=cost_state), {**metrics, **cost_metrics}, priorities
 
     def observe(state: LagrangianState, episodes: EndedEpisodes, hparams, trained: jax.Array):
         multiplier = observe_episodes(state.multiplier, episodes, hparams.cost_limit, trained, config.lambda_method,
@@ -192,4 +155,3 @@ def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
     return Agent(init=init, act=act, update=update, networks=networks, observe=observe,
                  learning_rates={"actor_lr": "agent.actor_opt_state", "critic_lr": "agent.critic_opt_state",
                                  "cost_critic_lr": "cost_critic.opt_state", "lambda_lr": "multiplier.opt_state"})
-

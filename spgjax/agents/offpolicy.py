@@ -36,11 +36,12 @@ class AgentState:
 
 
 # actor_loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context)
-#   -> (loss, improved_fraction). critic_params is the critic after this update's critic step (DDPG and TD3
+#   -> (loss, values): values a dict of the scalars named in AlgoSpec.actor_metrics (SPG's search: the
+#   fraction of rows it improved, "improved"), logged weighted by whether the actor was updated. critic_params is the critic after this update's critic step (DDPG and TD3
 #   differentiate through it); search_critic_params is the critic before it (SPG's Alg. 5 runs the search,
 #   line 13, before the critic step, line 16). context: what an algorithm built on this update passes to its
 #   own actor loss (the Lagrangian methods: the cost critic and the multiplier); None otherwise.
-ActorLoss = Callable[..., tuple[jax.Array, jax.Array]]
+ActorLoss = Callable[..., tuple[jax.Array, dict[str, jax.Array]]]
 
 
 class AlgoSpec(NamedTuple):
@@ -50,7 +51,10 @@ class AlgoSpec(NamedTuple):
     actor_loss: ActorLoss
     target_smoothing: bool  # TD3's noise on the target action
     policy_delay: int
-    searches: bool  # the actor loss runs SPG's search (it reports the fraction of rows it improved)
+    actor_metrics: tuple[str, ...] = ()  # the names of the values the actor loss returns beside its loss
+    # Critic updates before the actor's first (Bounded Transfer Learning's stage 1 lets the cost critic fit
+    # before Safe-SPG's search consults it). The critic's target follows it at every one of them.
+    actor_warmup: int = 0
 
 
 def init_agent(key: jax.Array, networks: Networks, actor_lr: jax.Array, critic_lr: jax.Array) -> AgentState:
@@ -72,7 +76,7 @@ def dpg_actor_loss(networks: Networks) -> ActorLoss:
         del search_critic_params, hparams, num_updates, key, context
         actions = networks.actor_apply(actor_params, batch.obs)
         q1 = networks.q1_apply(critic_params, batch.obs, actions)
-        return -jnp.mean(q1), jnp.float32(jnp.nan)
+        return -jnp.mean(q1), {}
 
     return loss
 
@@ -119,14 +123,20 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
         found = batched_search(networks, search_critic_params, batch.obs, policy, batch.action, noise, sigma2, rounds,
                                unroll, search_critic)
         target = jax.lax.stop_gradient(found.action)
-        improved = jnp.mean(found.improved.astype(jnp.float32))
+        values = dict(improved=jnp.mean(found.improved.astype(jnp.float32)))
         if not regularised:
-            return ops.spg_regression_loss(policy, target), improved
-        q1_policy = networks.q1_apply(critic_params, batch.obs, policy)
-        q_normaliser = networks.q1_apply(critic_params, batch.obs, target) if normalizer == "q_astar" else q1_policy
-        return ops.spgr_actor_loss(q1_policy, q_normaliser, policy, target, hparams.spgr_alpha), improved
+            return ops.spg_regression_loss(policy, target), values
+        return spgr_loss(networks, critic_params, batch.obs, policy, target, hparams, normalizer), values
 
     return loss
+
+
+def spgr_loss(networks: Networks, critic_params, obs: jax.Array, policy: jax.Array, target: jax.Array, hparams,
+              normalizer: str) -> jax.Array:
+    """SPGR's actor loss (eq. 7.1) of mu(s) = ``policy`` with the searched ``target`` (``spg_actor_loss``)."""
+    q1_policy = networks.q1_apply(critic_params, obs, policy)
+    q_normaliser = networks.q1_apply(critic_params, obs, target) if normalizer == "q_astar" else q1_policy
+    return ops.spgr_actor_loss(q1_policy, q_normaliser, policy, target, hparams.spgr_alpha)
 
 
 def make_spec(config: TrainConfig, networks: Networks) -> AlgoSpec:
@@ -134,20 +144,19 @@ def make_spec(config: TrainConfig, networks: Networks) -> AlgoSpec:
     (on by default for td3 only: SPG+TD3's exploration replaces it, thesis 7.3.2)."""
     algo, delay, smoothing = config.algo, config.policy_delay, config.target_smoothing
     if algo in ("ddpg", "td3"):
-        return AlgoSpec(algo, dpg_actor_loss(networks), target_smoothing=smoothing, policy_delay=delay,
-                        searches=False)
+        return AlgoSpec(algo, dpg_actor_loss(networks), target_smoothing=smoothing, policy_delay=delay)
     rounds = search_rounds(config.search, config.spg_samples, config.search_rounds)
     if algo == "spg":
         # SPG-OffGE: DDPG's critic target with mu'(s') (eq. 4.2). The reference code used the action searched
         # for s at s' (Q'(s', a*(s))) and left the actor target unused.
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
                               unroll=config.search_unroll)
-        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, searches=True)
+        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, actor_metrics=("improved",))
     if algo in ("spg-td3", "spgr-td3"):
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
                               regularised=algo == "spgr-td3", normalizer=config.spgr_normalizer,
                               unroll=config.search_unroll)
-        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, searches=True)
+        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, actor_metrics=("improved",))
     raise ValueError(f"unknown algo {algo!r}")
 
 
@@ -166,8 +175,9 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
 
     Returns ``update(agent, batch, weights, hparams, key, context=None) -> (agent, metrics, priorities)``
     (``context`` goes to the actor loss unchanged): metrics
-    critic_loss and q_mean (the first critic's mean Q on the batch) every update; actor_loss, and for SPG's
-    search the fraction of rows it improved (``improved``), weighted by whether the actor was updated.
+    critic_loss and q_mean (the first critic's mean Q on the batch) every update; actor_loss and the actor
+    loss's own values (``spec.actor_metrics``; SPG's search: ``improved``, the fraction of rows it improved),
+    weighted by whether the actor was updated.
 
     ``seed_axis``: the name of an enclosing vmap over seeds, so that the delay stays a real branch. The seeds
     must then be at the same update count (``spgjax.training.offpolicy.check_seeds_in_step``): the branch is
@@ -198,25 +208,31 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
                               num_updates=agent.num_updates + 1)
 
         def actor_step(agent: AgentState):
-            actor_params, actor_opt_state, a_loss, improved = gradient_step(
+            actor_params, actor_opt_state, a_loss, values = gradient_step(
                 spec.actor_loss, agent.actor_params, agent.actor_opt_state, agent.critic_params,
                 search_critic_params, batch, hparams, num_updates, actor_key, context)
             agent = agent.replace(
                 actor_params=actor_params, actor_opt_state=actor_opt_state,
                 target_actor_params=ops.polyak(actor_params, agent.target_actor_params, hparams.tau),
                 target_critic_params=ops.polyak(agent.critic_params, agent.target_critic_params, hparams.tau))
-            return agent, (a_loss, improved)
+            return agent, (a_loss, values)
 
         def skip(agent: AgentState):
-            return agent, (jnp.float32(0.0), jnp.float32(0.0))
+            if spec.actor_warmup:
+                # In the warm-up the critic's target follows it at every update (the actor's stays).
+                rate = hparams.tau * warming.astype(jnp.float32)
+                agent = agent.replace(target_critic_params=ops.polyak(agent.critic_params,
+                                                                      agent.target_critic_params, rate))
+            return agent, (jnp.float32(0.0), {name: jnp.float32(0.0) for name in spec.actor_metrics})
 
         # TD3's delay: the actor and the targets follow the critic every policy_delay-th update (counted
         # after this critic update, so update 2, 4, ... with delay 2). DDPG: delay 1, every update.
-        do_actor = (agent.num_updates % spec.policy_delay) == 0
-        if spec.policy_delay == 1:
+        warming = agent.num_updates <= spec.actor_warmup
+        do_actor = ((agent.num_updates % spec.policy_delay) == 0) & ~warming
+        if spec.policy_delay == 1 and not spec.actor_warmup:
             # Every update: no lax.cond. XLA keeps a conditional even when its predicate is always true, and on
             # a GPU a conditional reads its predicate back to the host before it can pick a branch.
-            agent, (a_loss, improved) = actor_step(agent)
+            agent, (a_loss, values) = actor_step(agent)
         else:
             # Under a named seed axis the branch runs for every seed when any is due. That is exact because all
             # seeds of a sweep share num_updates (it starts at 0 and grows with env_steps, the same in every
@@ -224,12 +240,11 @@ def make_update(spec: AlgoSpec, networks: Networks, seed_axis: str | None = None
             # per-seed select instead would add a kernel per parameter leaf to every update (30 more of 441 for
             # 8 vmapped TD3 seeds in the CPU build's HLO), a real cost where the update is launch-bound (a GPU
             # at batch 64).
-            agent, (a_loss, improved) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
+            agent, (a_loss, values) = jax.lax.cond(ops.any_across(do_actor, seed_axis), actor_step, skip, agent)
         actor_updated = do_actor.astype(jnp.float32)
         metrics: Metrics = dict(critic_loss=metric(c_loss), q_mean=metric(jnp.mean(qs[0])),
                                 actor_loss=metric(a_loss, actor_updated))
-        if spec.searches:
-            metrics["improved"] = metric(improved, actor_updated)
+        metrics.update({name: metric(values[name], actor_updated) for name in spec.actor_metrics})
         # Priorities for a prioritised buffer: the first critic's absolute TD error.
         return agent, metrics, jnp.abs(td_errors[0])
 
