@@ -24,7 +24,11 @@ class Actor(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return jnp.tanh(nn.Dense(self.action_size)(relu_layers(obs, self.hidden)))
+        # The hidden layers are built first, so they are Dense_0.. and the output layer the last: flax names
+        # layers in the order they are made, and nn.Dense(...)(relu_layers(...)) would make the output Dense_0,
+        # changing every parameter's name and initial value (and breaking older checkpoints' restore).
+        hidden = relu_layers(obs, self.hidden)
+        return jnp.tanh(nn.Dense(self.action_size)(hidden))
 
 
 class Critic(nn.Module):
@@ -97,7 +101,8 @@ class Sensitivity(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        return nn.Dense(self.action_size)(relu_layers(obs, self.hidden))
+        hidden = relu_layers(obs, self.hidden)  # first: see Actor
+        return nn.Dense(self.action_size)(hidden)
 
 
 class SensitivityNetworks(NamedTuple):

@@ -32,3 +32,16 @@ def test_round_trip_restores_everything(tmp_path):
     _, m1 = chunk(state)
     _, m2 = chunk(restored)
     jax.tree.map(np.testing.assert_array_equal, m1, m2)
+
+
+def test_network_parameter_names_are_the_ones_checkpoints_hold():
+    """The actor's (and a Safety Layer's g's) hidden layers are Dense_0.. and the output the last: checkpoints of
+    every earlier run name them so, and a restore matches parameters by name and shape."""
+    from spgjax.networks import make_networks, make_sensitivity_networks
+
+    networks = make_networks(7, 2, actor_hidden=(5, 4), critic_hidden=(6, 3))
+    actor = networks.actor_init(jax.random.key(0))["params"]
+    assert {name: actor[name]["kernel"].shape for name in actor} == {"Dense_0": (7, 5), "Dense_1": (5, 4),
+                                                                      "Dense_2": (4, 2)}
+    g = make_sensitivity_networks(7, 2, num_constraints=3, hidden=(5,)).init(jax.random.key(0))["params"]
+    assert {name: g[name]["kernel"].shape for name in g} == {"Dense_0": (3, 7, 5), "Dense_1": (3, 5, 2)}
