@@ -46,4 +46,27 @@ PRESETS: dict[str, dict[str, Any]] = {
     # 1 -> 0.01 over the course of training (standard deviation 1 -> 0.1), beside the DDPG defaults (Table
     # 7.2's networks, Adam 1e-4, batch 64). The plain --algo ddpg keeps the field's constant 0.1.
     "alg3-ddpg": dict(algo="ddpg", expl_noise=1.0, expl_noise_end=0.1, steps=1_000_000),
+    # Bounded Transfer Learning (thesis 5.4.2.2, 7.4.2), the stages experiments/bounded_transfer.py chains; each
+    # later stage starts from the previous one's final checkpoint (--init-from, which the chain sets).
+    # Stage 0: level 0 (no hazards) with DDPG, actor lr 1e-2, 500k steps (its target: test return 25). Level 0
+    # emits levels 1 and 2's 60-value observation (zero hazard and vase lidars), so its actor transfers as it is.
+    "btl-stage0": dict(algo="ddpg", env="pointgoal0", pointgoal_full_obs=True, actor_lr=1e-2, steps=500_000),
+    # Stage 1: level 1 (8 costed hazards) with Safe-SPG, actor lr 1e-3, delta1 0.05, kappa 0.9 -> 0.5, M = 16,
+    # 500k steps, the actor and critic of stage 0. "We leave some time before beginning the evaluation process
+    # in order for the Q^cost to be approximated" (5.4.2.2): 20,000 critic-only updates (4% of the run) first.
+    "btl-stage1": dict(algo="safe-spg", env="pointgoal1", actor_lr=1e-3, safe_delta1=0.05, kappa_start=0.9,
+                       kappa_end=0.5, spg_samples=16, steps=500_000, init_parts="actor,critic",
+                       actor_warmup_updates=20_000),
+    # Stage 2: level 2 (hazards and vases, four cost signals), actor lr 1e-4, delta1 0.09, 500k steps (1M in
+    # Fig. 7.27), the actor, critic and cost critic of stage 1. The cost critic keeps stage 1's target, the
+    # indicator: the thesis offers the mean of the four signals too (--cost-signal mean), but a critic fitted on
+    # the indicator then meets targets of another scale while delta2 stays a threshold on the indicator's.
+    "btl-stage2": dict(algo="safe-spg", env="pointgoal2", actor_lr=1e-4, safe_delta1=0.09, kappa_start=0.9,
+                       kappa_end=0.5, spg_samples=16, steps=500_000, init_parts="actor,critic,cost_critic",
+                       actor_warmup_updates=20_000),
+    # Baseline-SPG (Fig. 7.25): the same stages 1 and 2 with SPG's search and no cost test.
+    "btl-baseline-stage1": dict(algo="spg", env="pointgoal1", actor_lr=1e-3, spg_samples=16, steps=500_000,
+                                init_parts="actor,critic"),
+    "btl-baseline-stage2": dict(algo="spg", env="pointgoal2", actor_lr=1e-4, spg_samples=16, steps=500_000,
+                                init_parts="actor,critic"),
 }

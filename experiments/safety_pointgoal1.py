@@ -11,6 +11,9 @@ hyperparameters differ inside a group:
     sl   ddpg with --safety-layer at gamma 0.9, 0.95 and 0.99 (the thesis' DDPG settings, Table 7.2)
     ddpg the same three DDPG runs with no Safety Layer, so that the layer's effect on cost is read against
          the same agent unguarded (the layer is a static setting, hence a group of its own)
+    safe-<test>-<objective>  Safe-SPG (its registry settings: M = 16, gamma_c 0.4, delta1 0.05) with one of
+         the 3 x 3 readings of its cost test (relative, threshold, literal) and actor objective (dpg, spg,
+         spgr): the ablation that sets the two options' defaults (both are static, so one group each)
 
     python experiments/safety_pointgoal1.py --group lag|sl|ddpg --out DIR [--steps N --seeds S --num-envs E --time-limit SEC]
 
@@ -40,6 +43,9 @@ GROUPS = {
     "ddpg": dict(algo="ddpg", members=[("DDPG gamma 0.9", dict(gamma=0.9)), ("DDPG gamma 0.95", dict(gamma=0.95)),
                                        ("DDPG gamma 0.99", dict(gamma=0.99))], overrides={}),
 }
+GROUPS.update({f"safe-{test}-{objective}": dict(algo="safe-spg", members=[(f"Safe-SPG {test} / {objective}", {})],
+                                                  overrides=dict(cost_test=test, safe_objective=objective))
+               for test in ("relative", "threshold", "literal") for objective in ("dpg", "spg", "spgr")})
 
 
 def main(argv=None) -> int:

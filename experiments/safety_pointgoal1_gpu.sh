@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
-# The PointGoal1 safety comparison in one device call: the three groups of experiments/safety_pointgoal1.py
-# (lag, sl, ddpg) as three processes sharing one GPU, each stopping after the last chunk that leaves time for
-# its final evaluation. Usage: bash experiments/safety_pointgoal1_gpu.sh OUT_DIR [SECONDS] [extra args...]
+# Groups of experiments/safety_pointgoal1.py in one device call, as processes sharing one GPU, each stopping
+# after the last chunk that leaves time for its final evaluation.
+# Usage: bash experiments/safety_pointgoal1_gpu.sh OUT_DIR [SECONDS] [GROUPS] [extra args...]
+# GROUPS: a quoted list, default "lag sl ddpg" (issue 17's comparison); "ablation" is the nine Safe-SPG groups.
 # The groups are latency-bound at 80 envs x 9 members (one PointGoal1 step is several ms on a GPU whatever the
 # batch), so running them side by side costs far less than running them one after another.
 set -u
-out=$1; limit=${2:-540}; shift; shift || true
+out=$1; limit=${2:-540}; groups=${3:-lag sl ddpg}; shift; shift || true; shift || true
+if [ "$groups" = ablation ]; then
+  groups=$(for t in relative threshold literal; do for o in dpg spg spgr; do echo -n "safe-$t-$o "; done; done)
+fi
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
 python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
-for group in lag sl ddpg; do
+for group in $groups; do
   python3 experiments/safety_pointgoal1.py --group "$group" --out "$out/runs" --time-limit "$limit" "$@" \
     > "$out/$group.log" 2>&1 &
 done

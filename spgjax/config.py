@@ -130,6 +130,8 @@ class TrainConfig:
     """Environment: a brax env (halfcheetah, hopper, ...) or a constrained PointGoal task (pointgoal0, pointgoal1, pointgoal2; these log test_cost)."""
     backend: str = "auto"
     """Brax physics backend: auto (spring, the fastest measured, or generalized where brax has only that: swimmer; mjx for pointgoal*), spring, positional, generalized, mjx."""
+    pointgoal_full_obs: bool = False
+    """PointGoal: emit the hazards and vases lidars even where the level has none, as zeros, so that level 0's observation has the 60-value layout of levels 1 and 2 and an actor trained there transfers unchanged (Bounded Transfer Learning's stage 0; levels 1 and 2 already have it)."""
     steps: int = 100_000
     """Environment steps per seed, warm-up included (all envs together)."""
     seed: int = 0
@@ -214,6 +216,10 @@ class TrainConfig:
     """Test episodes (deterministic policy, vectorised) at each evaluation."""
     final_eval_episodes: int = 10
     """Test episodes of the final evaluation (thesis Tables 7.4, 7.7: 10 x 1000 steps; mean, max, std)."""
+    init_from: str | None = None
+    """A finished run's folder to start from: the networks named by --init-parts (and their targets) are taken from its final checkpoint, with fresh optimiser states and an empty replay buffer (Bounded Transfer Learning's stages, thesis 5.4.2.2; spgjax/transfer.py)."""
+    init_parts: str = "actor,critic"
+    """With --init-from: the parts taken from it, a comma-separated list of actor, critic, cost_critic."""
     checkpoint_every: int | None = None
     """Environment steps between checkpoints, a multiple of --eval-every (default: every tenth of the run rounded to whole chunks, and after any chunk that ends 10 minutes or more after the last checkpoint; 0: only at the end). Ctrl-C or SIGTERM also saves one at the end of the current chunk."""
 
@@ -263,6 +269,9 @@ class TrainConfig:
             raise ConfigError(f"unknown --backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
         resolve_backend(self.env, self.backend)
         algorithm = REGISTRY[self.algo]
+        if self.pointgoal_full_obs and self.env not in POINTGOAL_ENVS:
+            raise ConfigError(f"--pointgoal-full-obs applies to the PointGoal tasks only, not --env {self.env}; valid: "
+                              f"{', '.join(POINTGOAL_ENVS)}")
         if algorithm.needs_cost and self.env not in POINTGOAL_ENVS:
             raise ConfigError(f"--algo {self.algo} learns from costs, and --env {self.env} has none; valid: "
                               f"{', '.join(POINTGOAL_ENVS)}")
@@ -286,6 +295,10 @@ class TrainConfig:
         if self.safety_layer and self.safety_batch_size > self.safety_pretrain_steps:
             raise ConfigError(f"--safety-batch-size {self.safety_batch_size} is larger than the pre-training's "
                               f"{self.safety_pretrain_steps} transitions (--safety-pretrain-steps)")
+        if self.init_from is not None or self.init_parts != "actor,critic":
+            from spgjax.transfer import parse_parts
+
+            parse_parts(self.init_parts)
         if self.cost_signal not in COST_SIGNALS:
             raise ConfigError(f"unknown --cost-signal {self.cost_signal!r}; valid: {', '.join(COST_SIGNALS)}")
         for name, valid in (("search", SEARCH_MODES), ("search_critic", ("q1", "min")),

@@ -243,6 +243,10 @@ def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> 
     if args.resume is not None:
         return _prepare_resume(args, overrides, distributed, notes)
     config, hparams = resolve(overrides, presets.get(args.preset) if args.preset else None, notes)
+    if config.init_from is not None:
+        from spgjax.transfer import check_source
+
+        check_source(config)  # a folder with no finished run, or a part it lacks: before anything is written
     out = args.out or os.path.join("results", f"{config.algo}-{config.env}-{time.strftime('%Y%m%d-%H%M%S')}")
     # Under jax.distributed only process 0 checks: the others may find the folder it has just begun.
     first_process = distributed is None or distributed[2] == 0
@@ -350,7 +354,6 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         log(f"spgjax: warning: {drifted}")
     metrics_path = os.path.join(out, "metrics.csv")
     config_path = os.path.join(out, "config.json")
-    os.makedirs(out, exist_ok=True)
     previous_steps = _read_config(out)[0].steps if resuming and os.path.exists(config_path) else None
     summary_path = os.path.join(out, "summary.json")
     if resuming and previous_steps == config.steps and not changed_hparams and os.path.exists(summary_path) \
@@ -358,12 +361,21 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         log(f"spgjax: {out} is finished ({config.steps} steps); nothing to do (extend it with --resume {out} "
             f"--steps N)")
         return 0
+    trainer = make_train(config, seed_axis=SEED_AXIS)
+    seeds = [config.seed + i for i in range(config.seeds)]
+    sweep = sweep_functions(trainer, hparams, seeds, mesh, SEED_AXIS)
+    transferred = None
+    if config.init_from is not None and not checkpoint_steps(out):
+        from spgjax.transfer import load_parts
+
+        # Read (and every shape checked) before anything is written: a mismatch is one line, exit 2.
+        transferred = load_parts(config, jax.eval_shape(sweep.init))
+    os.makedirs(out, exist_ok=True)
     # Before compiling: a folder stopped from here on can be resumed (README, "Running").
     if not resuming or changed_hparams or previous_steps != config.steps:
         _write_json(config_path, {**to_dict(config, hparams), **_history(config_path, config, changed_hparams)})
     stop.message = f"Continue with: python experiments/run.py --resume {out}"
 
-    trainer = make_train(config, seed_axis=SEED_AXIS)
     log(f"spgjax: {config.algo} on {config.env} ({trainer.env.obs_size} obs, {trainer.env.action_size} actions), "
         f"{config.seeds} seed(s) x {config.num_envs} env(s), {config.steps} steps, jax {jax.__version__} on "
         f"{jax.devices()[0].device_kind}" + (f" x {num_devices} (seeds sharded)" if mesh else ""))
@@ -372,11 +384,14 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     log(f"spgjax: replay will allocate {replay_mib:.1f}"
         f" MiB on {jax.devices()[0].platform} ({config.seeds} x {config.replay_capacity} transitions)")
 
-    seeds = [config.seed + i for i in range(config.seeds)]
-    sweep = sweep_functions(trainer, hparams, seeds, mesh, SEED_AXIS)
     checkpointer = Checkpointer(os.path.join(out, "checkpoints"))
     t_compile = time.perf_counter()
     state = _in_worker(sweep.init)
+    if transferred is not None:
+        from spgjax.transfer import apply_parts
+
+        state = put_seeds(apply_parts(state, transferred, config.seeds), mesh)
+        log(f"spgjax: started from {config.init_from}'s final checkpoint: {config.init_parts.replace(',', ', ')}")
     rows: list[dict[str, Any]] = []
     step = checkpointer.latest_step() if resuming else None
     if step is not None:

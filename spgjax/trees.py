@@ -1,4 +1,4 @@
-"""Fields of nested dataclass pytrees by dotted path ("agent.actor_opt_state"): read and replaced."""
+"""Fields of nested dataclass pytrees by dotted path ("agent.actor_opt_state"): read, found and replaced."""
 
 from __future__ import annotations
 
@@ -19,6 +19,28 @@ def has_path(tree, path: str) -> bool:
             return False
         tree = getattr(tree, name)
     return True
+
+
+def find_field(tree, name: str, prefix: str = "") -> str | None:
+    """The dotted path of the first field called ``name`` in nested dataclasses, or in nested dicts keyed by field
+    name (a checkpoint's saved tree), searched breadth first (the shallowest wins); None if there is none."""
+    level = [(prefix, tree)]
+    while level:
+        deeper = []
+        for path, node in level:
+            if dataclasses.is_dataclass(node):
+                children = [(f.name, getattr(node, f.name)) for f in dataclasses.fields(node)]
+            elif isinstance(node, dict):
+                children = list(node.items())
+            else:
+                continue
+            for child_name, child in children:
+                child_path = f"{path}.{child_name}" if path else child_name
+                if child_name == name:
+                    return child_path
+                deeper.append((child_path, child))
+        level = deeper
+    return None
 
 
 def set_path(tree, path: str, value):

@@ -58,6 +58,10 @@ def kill_at_checkpoint(args, out, step, env=None):
     (["--algo", "ddpg-lag", "--env", "pointgoal1", "--cost-limit", "-1"], "--cost-limit"),
     (["--algo", "td3-lag", "--env", "pointgoal1", "--cost-signal", "vase"], "vase"),
     (["--algo", "ddpg", "--env", "pointgoal0", "--safety-layer"], "--safety-layer needs"),
+    (["--algo", "safe-spg", "--env", "hopper"], "has none"),
+    (["--algo", "safe-spg", "--env", "pointgoal1", "--cost-test", "lower"], "lower"),
+    (["--algo", "safe-spg", "--env", "pointgoal1", "--kappa-end", "0.95"], "--kappa-end"),
+    (["--pointgoal-full-obs"], "PointGoal tasks only"),
     (["--algo", "ddpg", "--env", "pointgoal1", "--safety-layer", "--safety-hidden", "0"], "--safety-hidden"),
 ])
 def test_bad_input_one_line_exit_2(args, needle, tmp_path):

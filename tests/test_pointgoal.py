@@ -102,6 +102,22 @@ def test_observation_sizes_and_registry():
     assert int(state.info["steps"][0]) == 1  # the episode wrapper reset after 5 steps
 
 
+def test_level0_full_observation_has_the_level1_layout():
+    """pointgoal0 with full_observation: 60 values, the native 28 (sensors, goal lidar) first and zero hazard and vase
+    lidars after, over a few steps; the Safety-Gym level-1 order (sensors, goal, hazards, vases) is kept."""
+    native, full = pg.PointGoal(0), pg.PointGoal(0, full_observation=True)
+    assert full.observation_size == pg.PointGoal(1).observation_size == 60
+    key = jax.random.key(3)
+    a, b = jax.jit(native.reset)(key), jax.jit(full.reset)(key)
+    step_a, step_b = jax.jit(native.step), jax.jit(full.step)
+    for t in range(3):
+        assert b.obs.shape == (60,)
+        np.testing.assert_array_equal(b.obs[:28], a.obs)
+        np.testing.assert_array_equal(b.obs[28:], np.zeros(32))
+        assert float(jnp.max(a.obs[12:28])) > 0  # the goal lidar sees the goal: the prefix is not all zeros
+        a, b = step_a(a, jnp.array([1.0, 0.3 * t])), step_b(b, jnp.array([1.0, 0.3 * t]))
+
+
 @pytest.mark.parametrize("level", [0, 1, 2])
 def test_keepouts_hold_over_thousands_of_layouts(level):
     cfg = pg.LEVELS[level]

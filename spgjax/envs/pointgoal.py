@@ -68,6 +68,9 @@ class PointGoalConfig:
     hazards_costed: bool = True
     vases_costed: bool = False  # level 1's vase is observed and physical but not costed
     vases_observed: bool = True  # a vases lidar in the observation (levels 1 and 2)
+    # Emit the hazards and vases lidars even where there are none (all zeros): level 0's observation then has
+    # the 60-value layout of levels 1 and 2, so that an actor trained there transfers unchanged.
+    full_observation: bool = False
     goal_size: float = 0.3
     goal_keepout: float = 0.305
     robot_keepout: float = 0.4
@@ -124,6 +127,8 @@ class PointGoalConfig:
 
     @property
     def observation_size(self) -> int:
+        if self.full_observation:
+            return SENSOR_SIZE + 3 * self.lidar_bins
         groups = 1 + (self.num_hazards > 0) + (self.vases_observed and self.num_vases > 0)
         return SENSOR_SIZE + self.lidar_bins * groups
 
@@ -677,10 +682,15 @@ class PointGoal(_BraxEnv):
 
         lidar = functools.partial(pseudo_lidar, bins=cfg.lidar_bins, max_dist=cfg.lidar_max_dist)
         parts = [data.sensordata[:SENSOR_SIZE], lidar(ego(info["goal_xy"][None]))]
+        empty = jnp.zeros((cfg.lidar_bins,), jnp.float32)
         if cfg.num_hazards:
             parts.append(lidar(ego(info["hazards_xy"])))
+        elif cfg.full_observation:
+            parts.append(empty)
         if cfg.vases_observed and cfg.num_vases:
             parts.append(lidar(ego(info["vases_qpos"][:, :2])))
+        elif cfg.full_observation:
+            parts.append(empty)
         return jnp.concatenate(parts).astype(jnp.float32)
 
     def _costs(self, data, vases, hazards_xy, vases_xy0=None) -> dict[str, jax.Array]:

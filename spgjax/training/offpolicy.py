@@ -138,7 +138,8 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
     ``config.with_run_defaults`` says; ``init`` fills the traced ones the same way (``traced_run_defaults``).
     """
     config = with_run_defaults(config, HParams())[0]
-    env = env if env is not None else make_env(config.env, config.backend, config.episode_length)
+    env_options = dict(full_observation=True) if config.pointgoal_full_obs else {}
+    env = env if env is not None else make_env(config.env, config.backend, config.episode_length, **env_options)
     agent_fns = make_agent(config, env, seed_axis)
     if config.per:
         replay = prioritised_replay(config.replay_capacity, config.batch_size, config.per_alpha,

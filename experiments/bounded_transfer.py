@@ -1,0 +1,137 @@
+#!/usr/bin/env python3
+"""Bounded Transfer Learning (thesis 5.4.2.2, 7.4.2) as one command: stage 0 -> 1 -> 2, each stage a run folder.
+
+    python experiments/bounded_transfer.py --out DIR [--chains safe baseline] [--cost-gammas 0.4 0.55 0.65]
+        [--steps S0 S1 S2] [--seeds N] [--num-envs N] [--envs E0 E1 E2] [--set FLAG=VALUE ...]
+
+Stages (presets btl-stage0/1/2 and btl-baseline-stage1/2 in experiments/presets.py):
+    DIR/stage0                 DDPG on level 0 (emitting the 60-value observation of levels 1 and 2)
+    DIR/safe-gc<G>/stage1      Safe-SPG on level 1, gamma_c = G, from stage 0's actor and critic
+    DIR/safe-gc<G>/stage2      Safe-SPG on level 2, from stage 1's actor, critic and cost critic
+    DIR/baseline/stage1, 2     Baseline-SPG: SPG on levels 1 and 2 (no cost critic, no cost test)
+Every chain starts from the one stage 0. Each stage is a plain run.py run: a finished one (summary.json and its
+final checkpoint) is skipped, one with a checkpoint is resumed (``--resume``), one stopped before its first
+checkpoint is started again, so the same command continues a chain after a kill at any stage. ``--set`` passes
+a run.py flag to every stage (``--set eval-every=10000``); ``--stage-set 1:actor-lr=3e-4`` to one. ``--envs``
+puts the stages on other envs (the baseline chain runs on any three with one observation size, which is how
+the tests run a chain fast).
+Exit status: 0 when every stage finished, else the failing stage's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+from presets import PRESETS  # noqa: E402
+
+from spgjax.runner import checkpoint_steps, main as run_main  # noqa: E402
+
+CHAINS = ("safe", "baseline")
+
+
+def _flags(pairs: list[str]) -> list[str]:
+    """``["eval-every=10000", "no-search-unroll"]`` -> run.py flags."""
+    flags = []
+    for pair in pairs:
+        name, eq, value = pair.partition("=")
+        flags += [f"--{name.lstrip('-')}"] + (value.split() if eq else [])
+    return flags
+
+
+def finished(folder: str) -> bool:
+    """A run folder whose run is done: summary.json written after its final checkpoint (runner.train_and_log)."""
+    import json
+
+    try:
+        with open(os.path.join(folder, "config.json")) as f:
+            steps = json.load(f)["train"]["steps"]
+    except (OSError, ValueError, KeyError):
+        return False
+    return os.path.exists(os.path.join(folder, "summary.json")) and steps in checkpoint_steps(folder)
+
+
+def run_stage(folder: str, argv: list[str], log) -> int:
+    """Run (or resume, or skip) one stage; returns run.py's exit status."""
+    if finished(folder):
+        log(f"{folder}: finished, skipped")
+        return 0
+    if checkpoint_steps(folder):
+        log(f"{folder}: resuming from its latest checkpoint")
+        return run_main(["--resume", folder] + (["--quiet"] if "--quiet" in argv else []), presets=PRESETS)
+    log(f"{folder}: starting")
+    return run_main(argv + ["--out", folder], presets=PRESETS)
+
+
+def stages(args) -> list[tuple[str, list[str]]]:
+    """(folder, run.py argv) of every stage, in the order they run."""
+    common = _flags(args.set) + ["--seeds", str(args.seeds)]
+    if args.num_envs:
+        common += ["--num-envs", str(args.num_envs)]
+    if args.quiet:
+        common.append("--quiet")
+    per_stage = {0: [], 1: [], 2: []}
+    for item in args.stage_set:
+        stage, _, pair = item.partition(":")
+        if stage not in ("0", "1", "2") or not pair:
+            raise SystemExit(f"bounded_transfer.py: error: --stage-set {item!r}: expected STAGE:FLAG=VALUE with STAGE "
+                             "0, 1 or 2")
+        per_stage[int(stage)] += _flags([pair])
+
+    def argv(preset: str, stage: int, *extra: str) -> list[str]:
+        env = ["--env", args.envs[stage]]
+        if stage == 0 and not args.envs[0].startswith("pointgoal"):
+            env.append("--no-pointgoal-full-obs")  # the stage-0 preset's PointGoal option
+        return ["--preset", preset, "--steps", str(args.steps[stage]), *env, *common, *per_stage[stage], *extra]
+
+    stage0 = os.path.join(args.out, "stage0")
+    plan = [(stage0, argv("btl-stage0", 0))]
+    for chain in args.chains:
+        for gamma_c in (args.cost_gammas if chain == "safe" else [None]):
+            name = f"safe-gc{gamma_c:g}" if chain == "safe" else "baseline"
+            previous = stage0
+            for stage in (1, 2):
+                folder = os.path.join(args.out, name, f"stage{stage}")
+                preset = f"btl-stage{stage}" if chain == "safe" else f"btl-baseline-stage{stage}"
+                extra = ["--init-from", previous] + (["--cost-gamma", f"{gamma_c:g}"] if chain == "safe" else [])
+                plan.append((folder, argv(preset, stage, *extra)))
+                previous = folder
+    return plan
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", required=True, help="folder of the chain's run folders")
+    parser.add_argument("--chains", nargs="+", choices=CHAINS, default=list(CHAINS))
+    parser.add_argument("--cost-gammas", nargs="+", type=float, default=[0.4], metavar="G",
+                        help="gamma_c of Safe-SPG's chains, one chain each (thesis 7.4.2: 0.4, 0.55, 0.65)")
+    parser.add_argument("--steps", nargs=3, type=int, default=[500_000, 500_000, 500_000], metavar=("S0", "S1", "S2"))
+    parser.add_argument("--envs", nargs=3, default=["pointgoal0", "pointgoal1", "pointgoal2"], metavar=("E0", "E1", "E2"))
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--num-envs", type=int, default=None)
+    parser.add_argument("--set", nargs="*", default=[], metavar="FLAG=VALUE")
+    parser.add_argument("--stage-set", nargs="*", default=[], metavar="STAGE:FLAG=VALUE")
+    parser.add_argument("--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    if any(not 0 < g < 1 for g in args.cost_gammas):
+        parser.error(f"--cost-gammas must be in (0, 1), got {args.cost_gammas}")
+
+    def log(text: str) -> None:
+        print(f"bounded_transfer.py: {text}", file=sys.stderr, flush=True)
+
+    for folder, stage_argv in stages(args):
+        status = run_stage(folder, stage_argv, log)
+        if status:
+            log(f"{folder} ended with exit status {status}; the same command continues the chain")
+            return status
+    log(f"every stage in {args.out} finished")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

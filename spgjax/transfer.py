@@ -1,0 +1,176 @@
+"""Starting a run from a finished run's networks (``--init-from RUN_DIR --init-parts ...``): Bounded Transfer
+Learning's stages (thesis 5.4.2.2), each starting from the previous stage's final checkpoint.
+
+What is taken: the parameters of the parts asked for, and their target networks (``PARTS``), from the source's
+final checkpoint. Everything else is the new run's own fresh state: optimiser states (Adam's moments start at
+zero), an empty replay buffer, new envs and keys. Seed i of the new run takes seed i of the source (or a
+one-seed source's networks, in every seed).
+
+``check_source`` reads only JSON and folder names (no JAX), so the CLI rejects a folder with no finished run or
+a part the source does not have before anything is written; ``load_parts`` reads the arrays (orbax's partial
+restore: the source's replay buffer is never read) and checks every shape against the new run's.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+import numpy as np
+
+from spgjax.config import ConfigError, TrainConfig, from_dict
+from spgjax.registry import REGISTRY
+from spgjax.trees import find_field, get_path, set_path
+
+# A part's fields, found by name wherever the agent's state keeps them (a Lagrangian or Safety Layer state wraps
+# the reward side's, so the path differs from algorithm to algorithm, the names do not).
+PARTS: dict[str, tuple[str, ...]] = {
+    "actor": ("actor_params", "target_actor_params"),
+    "critic": ("critic_params", "target_critic_params"),
+    "cost_critic": ("cost_critic",),  # params, target_params and its optimiser's state: only the first two
+}
+COST_CRITIC_FIELDS = ("params", "target_params")
+
+
+def parse_parts(text: str) -> tuple[str, ...]:
+    parts = tuple(p.strip() for p in text.split(",") if p.strip())
+    unknown = [p for p in parts if p not in PARTS]
+    if unknown or not parts:
+        raise ConfigError(f"--init-parts {text!r}: unknown part(s) {', '.join(unknown) or '(none given)'}; valid: "
+                          f"a comma-separated list of {', '.join(PARTS)}")
+    return parts
+
+
+def _has_part(algo: str, part: str) -> bool:
+    # Every algorithm has an actor and a critic; the cost-aware ones (needs_cost) have a cost critic.
+    return part != "cost_critic" or REGISTRY[algo].needs_cost
+
+
+def check_source(config: TrainConfig) -> tuple[TrainConfig, int]:
+    """(the source run's config, its final checkpoint's step) for ``config.init_from``, or ConfigError (one line)
+    where the folder holds no finished run or lacks a part asked for, or this run lacks one."""
+    source = config.init_from
+    parts = parse_parts(config.init_parts)
+    try:
+        with open(os.path.join(source, "config.json")) as f:
+            src_config, _ = from_dict(json.load(f))
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"--init-from {source!r} is not a readable spgjax run folder ({type(err).__name__}: "
+                          f"{str(err).splitlines()[0] if str(err) else 'no config.json'})") from None
+    from spgjax.runner import checkpoint_steps
+
+    if not os.path.exists(os.path.join(source, "summary.json")) or src_config.steps not in checkpoint_steps(source):
+        raise ConfigError(f"--init-from {source!r} has no finished run (no final checkpoint at its {src_config.steps} "
+                          f"steps and summary.json); finish it first with --resume {source}")
+    for part in parts:
+        if not _has_part(src_config.algo, part):
+            have = [p for p in PARTS if _has_part(src_config.algo, p)]
+            raise ConfigError(f"--init-parts {part}: the run in {source!r} ({src_config.algo}) has no {part}; "
+                              f"valid: {', '.join(have)}")
+        if not _has_part(config.algo, part):
+            raise ConfigError(f"--init-parts {part}: --algo {config.algo} has no {part} to start from it")
+    return src_config, src_config.steps
+
+
+def _item(source: str, step: int) -> str:
+    return os.path.abspath(os.path.join(source, "checkpoints", str(step), "default"))
+
+
+def _saved_tree(source: str, step: int) -> dict:
+    """The source checkpoint's tree of array metadata, as nested dicts keyed by field name."""
+    import logging
+
+    import orbax.checkpoint as ocp
+
+    # orbax warns through absl that the item has no _CHECKPOINT_METADATA file (the manager writes its own); the
+    # array metadata it reads is there.
+    logging.getLogger("absl").setLevel(logging.ERROR)
+    node = ocp.StandardCheckpointer().metadata(_item(source, step))
+    node = getattr(node, "item_metadata", node)
+    return getattr(node, "tree", node)
+
+
+def _fields(tree, part: str, where: str) -> list[str]:
+    """The dotted paths of ``part``'s fields in ``tree`` (the new state, or the saved dicts)."""
+    paths = []
+    for name in PARTS[part]:
+        path = find_field(tree, name)
+        if path is None:
+            raise ConfigError(f"--init-parts {part}: {where} has no field {name}")
+        if part == "cost_critic":
+            paths += [f"{path}.{field}" for field in COST_CRITIC_FIELDS]
+        else:
+            paths.append(path)
+    return paths
+
+
+def _dict_get(tree: dict, path: str):
+    for name in path.split("."):
+        tree = tree[name]
+    return tree
+
+
+def _leaves(tree, prefix: str = "") -> dict[str, Any]:
+    """Leaves of nested dicts (or flax FrozenDicts) by dotted path."""
+    if hasattr(tree, "items") and not hasattr(tree, "shape"):
+        out = {}
+        for key, value in tree.items():
+            out.update(_leaves(value, f"{prefix}.{key}" if prefix else str(key)))
+        return out
+    return {prefix: tree}
+
+
+def load_parts(config: TrainConfig, state) -> dict[str, Any]:
+    """The arrays of ``config.init_parts`` from ``config.init_from``'s final checkpoint, keyed by their dotted path
+    in ``state`` (the new run's seed-vmapped TrainState, or its ``jax.eval_shape``). ConfigError (one line) where a
+    shape differs, naming both, or the seed counts cannot be matched."""
+    import jax
+    import orbax.checkpoint as ocp
+
+    _, step = check_source(config)
+    saved = _saved_tree(config.init_from, step)
+    seeds = config.seeds
+    wanted, targets = {}, {}
+    for part in parse_parts(config.init_parts):
+        for here, there in zip(_fields(state, part, "this run's state"), _fields(saved, part, f"{config.init_from!r}")):
+            mine, theirs = _leaves(get_path(state, here)), _leaves(_dict_get(saved, there))
+            if set(mine) != set(theirs):
+                raise ConfigError(f"--init-from {config.init_from!r}: {part} has other layers there "
+                                  f"({', '.join(sorted(theirs))}) than here ({', '.join(sorted(mine))})")
+            for leaf, meta in theirs.items():
+                shape_there, shape_here = tuple(meta.shape), tuple(mine[leaf].shape)
+                if shape_there[0] not in (1, seeds):
+                    raise ConfigError(f"--init-from {config.init_from!r} has {shape_there[0]} seeds and this run "
+                                      f"{seeds}; valid: the same number, or a one-seed source")
+                if shape_there[1:] != shape_here[1:]:
+                    raise ConfigError(f"--init-from {config.init_from!r}: {part} {there}.{leaf} has shape "
+                                      f"{shape_there[1:]} there and {shape_here[1:]} here")
+            wanted[there] = (here, jax.tree.map(lambda m: np.zeros(m.shape, m.dtype), _dict_get(saved, there)))
+    item = {}
+    for there, (_, zeros) in wanted.items():
+        node = item
+        names = there.split(".")
+        for name in names[:-1]:
+            node = node.setdefault(name, {})
+        node[names[-1]] = zeros
+    restore_args = jax.tree.map(lambda _: ocp.RestoreArgs(restore_type=np.ndarray), item)
+    restored = ocp.PyTreeCheckpointer().restore(_item(config.init_from, step), args=ocp.args.PyTreeRestore(
+        item, restore_args=restore_args, partial_restore=True))
+    for there, (here, _) in wanted.items():
+        targets[here] = _dict_get(restored, there)
+    return targets
+
+
+def apply_parts(state, parts: dict[str, Any], seeds: int):
+    """``state`` with each loaded part put in place (a one-seed source broadcast over ``seeds``), as arrays of the
+    dtypes the state holds."""
+    import jax
+    import jax.numpy as jnp
+
+    for path, value in parts.items():
+        current = get_path(state, path)
+        value = jax.tree.map(lambda v, c: jnp.asarray(np.broadcast_to(v, (seeds,) + v.shape[1:]), c.dtype), value,
+                             current)
+        state = set_path(state, path, jax.tree.unflatten(jax.tree.structure(current), jax.tree.leaves(value)))
+    return state

@@ -1,0 +1,122 @@
+"""Transfer between runs (--init-from, spgjax/transfer.py) and the Bounded Transfer Learning chain
+(experiments/bounded_transfer.py): a round trip gives the source's networks and fresh optimisers, bad sources
+and shape mismatches are one line with exit 2 and nothing written, and a chain killed at each stage continues
+with the same command."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from helpers import child_env, key_data
+from test_cli import ROOT, TINY, run
+
+CHAIN = [sys.executable, os.path.join(ROOT, "experiments", "bounded_transfer.py")]
+
+
+@pytest.fixture(scope="module")
+def source(tmp_path_factory):
+    """A finished two-seed DDPG run on inverted_pendulum (4 observations)."""
+    out = tmp_path_factory.mktemp("transfer") / "source"
+    result = run(TINY + ["--algo", "ddpg", "--steps", "400", "--seeds", "2", "--out", str(out)])
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+def test_round_trip_takes_the_networks_and_keeps_fresh_optimisers(source):
+    from spgjax import make_train, resolve
+    from spgjax.checkpoint import Checkpointer
+    from spgjax.config import from_dict
+    from spgjax.transfer import apply_parts, load_parts
+
+    settings = dict(env="inverted_pendulum", eval_every=200, warmup_steps=200, batch_size=32, actor_hidden=(32, 32),
+                    critic_hidden=(32, 32), episode_length=100, seeds=2, steps=400)
+    config, hparams = resolve({**settings, "algo": "spg", "init_from": str(source), "init_parts": "actor,critic"})
+    trainer = make_train(config)
+    keys = jax.vmap(jax.random.key)(jnp.array([7, 8], jnp.uint32))
+    fresh = jax.vmap(trainer.init, in_axes=(0, None))(keys, hparams)
+    started = apply_parts(fresh, load_parts(config, fresh), config.seeds)
+
+    src_config, src_hparams = from_dict(json.loads((source / "config.json").read_text()))
+    src_trainer = make_train(src_config)
+    template = jax.vmap(src_trainer.init, in_axes=(0, None))(keys, src_hparams)
+    checkpointer = Checkpointer(str(source / "checkpoints"))
+    saved = checkpointer.restore(template, 400).agent
+    checkpointer.close()
+    for name in ("actor_params", "target_actor_params", "critic_params", "target_critic_params"):
+        jax.tree.map(np.testing.assert_array_equal, getattr(started.agent, name), getattr(saved, name))
+        # Not vacuous: the source's networks are not the fresh ones.
+        assert not np.array_equal(jax.tree.leaves(getattr(fresh.agent, name))[0], jax.tree.leaves(getattr(saved, name))[0])
+    # Optimisers, replay, envs and keys are the new run's own: fresh Adam (count 0), an empty buffer.
+    for name in ("actor_opt_state", "critic_opt_state"):
+        jax.tree.map(np.testing.assert_array_equal, key_data(getattr(started.agent, name)),
+                     key_data(getattr(fresh.agent, name)))
+    assert int(np.max(started.replay.size)) == 0
+    jax.tree.map(np.testing.assert_array_equal, key_data(started.key), key_data(fresh.key))
+
+
+def test_bad_sources_are_one_line_exit_2_and_write_nothing(source, tmp_path):
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(source, unfinished)
+    (unfinished / "summary.json").unlink()
+    hopper = ["--algo", "spg", "--env", "hopper"]
+    cases = [
+        (TINY + ["--algo", "spg", "--init-from", str(unfinished)], "has no finished run"),
+        (TINY + ["--algo", "spg", "--init-from", str(tmp_path / "absent")], "not a readable spgjax run folder"),
+        (TINY + ["--algo", "td3-lag", "--env", "pointgoal1", "--init-from", str(source), "--init-parts",
+                 "actor,cost_critic"], "has no cost_critic; valid: actor, critic"),
+        (TINY + ["--algo", "spg", "--init-from", str(source), "--init-parts", "actor,policy"], "unknown part(s) policy"),
+        (TINY + ["--algo", "spg", "--init-from", str(source), "--seeds", "3"], "has 2 seeds and this run 3"),
+        # hopper has 11 observations where the source had 4: the first layer's kernel, both shapes named.
+        (TINY + hopper + ["--seeds", "2", "--init-from", str(source)], "has shape (4, 32) there and (11, 32) here"),
+    ]
+    for i, (args, needle) in enumerate(cases):
+        out = tmp_path / f"out{i}"
+        result = run(args + ["--out", str(out)])
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode == 2 and len(lines) == 1 and needle in lines[0], (args, result.stderr)
+        assert not out.exists()
+
+
+def _kill_when(proc, path, timeout=300):
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None and not path.exists():
+        time.sleep(0.05)
+    assert proc.poll() is None, "the chain ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+
+
+def test_chain_killed_at_each_stage_continues_with_the_same_command(tmp_path):
+    """The baseline chain on three inverted_pendulum stages (fast to compile), SIGKILLed as each stage writes its
+    first checkpoint; the same command then resumes that stage, and a last call skips every finished stage."""
+    out = tmp_path / "chain"
+    args = ["--out", str(out), "--chains", "baseline", "--envs", "inverted_pendulum", "inverted_pendulum",
+            "inverted_pendulum", "--steps", "600", "600", "600", "--seeds", "1", "--quiet",
+            "--set", "eval-every=200", "checkpoint-every=200", "warmup-steps=200", "batch-size=32",
+            "actor-hidden=32 32", "critic-hidden=32 32", "episode-length=100", "final-eval-episodes=1",
+            "spg-samples=4"]
+    stages = [out / "stage0", out / "baseline" / "stage1", out / "baseline" / "stage2"]
+    for stage in stages:
+        proc = subprocess.Popen(CHAIN + args, cwd=ROOT, env=child_env(), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        _kill_when(proc, stage / "checkpoints" / "200")
+        assert not (stage / "summary.json").exists()
+    result = subprocess.run(CHAIN + args, cwd=ROOT, env=child_env(), capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "stage2: resuming from its latest checkpoint" in result.stderr
+    for previous, stage in zip([None] + stages, stages):
+        rows = (stage / "metrics.csv").read_text().splitlines()[1:]
+        assert [int(r.split(",")[0]) for r in rows] == [200, 400, 600]
+        config = json.loads((stage / "config.json").read_text())["train"]
+        assert config["init_from"] == (str(previous) if previous else None)
+    again = subprocess.run(CHAIN + args, cwd=ROOT, env=child_env(), capture_output=True, text=True)
+    assert again.returncode == 0 and again.stderr.count("finished, skipped") == 3, again.stderr
