@@ -12,6 +12,8 @@
 - The actor objective (``--safe-objective``): dpg (eq. 5.12, DDPG's; the search then only reports), spg (the
   regression onto the safe a*, eq. 4.3) or spgr (eq. 7.1 with the safe a*).
 - ``--actor-warmup-updates``: critic-only updates before the actor's first (stage 1's time for Q^c to fit).
+  The reward critic trains through them too (not Q^c alone): a critic transferred from the previous level meets
+  this level's data for the first time as well, and nothing is gained by holding it still.
 
 Metrics: ``improved`` (the fraction of rows where the search accepted a candidate, so a* != mu(s)),
 ``cost_rejected`` (the fraction where the cost test turned down the candidate of highest Q that passed the
