@@ -120,3 +120,31 @@ def test_chain_killed_at_each_stage_continues_with_the_same_command(tmp_path):
         assert config["init_from"] == (str(previous) if previous else None)
     again = subprocess.run(CHAIN + args, cwd=ROOT, env=child_env(), capture_output=True, text=True)
     assert again.returncode == 0 and again.stderr.count("finished, skipped") == 3, again.stderr
+
+
+def test_chain_report_on_synthetic_stages(tmp_path):
+    """bounded_transfer_report.py on hand-made stage folders: the table's means and stds are the seeds' own, an
+    unfinished stage has a curve and no row, and the figure is written."""
+    def stage(path, env, returns, costs, finished=True):
+        path.mkdir(parents=True)
+        (path / "config.json").write_text(json.dumps({"train": {"algo": "spg", "env": env, "steps": 200, "seeds": 2,
+                                                                "init_from": None, "init_parts": "actor,critic"}}))
+        rows = ["step,seed,test_return,test_cost"] + [f"{s},{i},{r},{c}" for s in (100, 200)
+                                                      for i, (r, c) in enumerate(zip(returns, costs))]
+        (path / "metrics.csv").write_text("\n".join(rows) + "\n")
+        if finished:
+            per_seed = [{"mean": r, "cost_mean": c, "costs": [c]} for r, c in zip(returns, costs)]
+            (path / "summary.json").write_text(json.dumps({"env": env, "steps": 200, "final_eval": {
+                "per_seed": per_seed, "across_seeds": {"cost_limit": 25.0}}}))
+
+    stage(tmp_path / "stage0", "pointgoal0", [10.0, 20.0], [0.0, 0.0])
+    stage(tmp_path / "safe-gc0.4" / "stage1", "pointgoal1", [4.0, 8.0], [10.0, 30.0])
+    stage(tmp_path / "safe-gc0.4" / "stage2", "pointgoal2", [1.0, 2.0], [50.0, 60.0], finished=False)
+    result = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "bounded_transfer_report.py"),
+                             str(tmp_path)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    report = (tmp_path / "report.md").read_text()
+    assert "| 0 | stage0 | pointgoal0 | 200 | 15.00 ± 5.00 [10.00, 20.00] | 0.0 ± 0.0" in report
+    assert "| 1 | safe-gc0.4 | pointgoal1 | 200 | 6.00 ± 2.00 [4.00, 8.00] | 20.0 ± 10.0 [10.0, 30.0] | 0.50 |" in report
+    assert "| 2 | safe-gc0.4 | pointgoal2 |" not in report  # unfinished: no final row
+    assert (tmp_path / "stages.png").stat().st_size > 10_000
