@@ -105,12 +105,6 @@ def _fields(tree, part: str, where: str) -> list[str]:
     return paths
 
 
-def _dict_get(tree: dict, path: str):
-    for name in path.split("."):
-        tree = tree[name]
-    return tree
-
-
 def _leaves(tree, prefix: str = "") -> dict[str, Any]:
     """Leaves of nested dicts (or flax FrozenDicts) by dotted path."""
     if hasattr(tree, "items") and not hasattr(tree, "shape"):
@@ -131,10 +125,10 @@ def load_parts(config: TrainConfig, state) -> dict[str, Any]:
     _, step = check_source(config)
     saved = _saved_tree(config.init_from, step)
     seeds = config.seeds
-    wanted, targets = {}, {}
+    wanted = {}
     for part in parse_parts(config.init_parts):
         for here, there in zip(_fields(state, part, "this run's state"), _fields(saved, part, f"{config.init_from!r}")):
-            mine, theirs = _leaves(get_path(state, here)), _leaves(_dict_get(saved, there))
+            mine, theirs = _leaves(get_path(state, here)), _leaves(get_path(saved, there))
             if set(mine) != set(theirs):
                 raise ConfigError(f"--init-from {config.init_from!r}: {part} has other layers there "
                                   f"({', '.join(sorted(theirs))}) than here ({', '.join(sorted(mine))})")
@@ -146,20 +140,14 @@ def load_parts(config: TrainConfig, state) -> dict[str, Any]:
                 if shape_there[1:] != shape_here[1:]:
                     raise ConfigError(f"--init-from {config.init_from!r}: {part} {there}.{leaf} has shape "
                                       f"{shape_there[1:]} there and {shape_here[1:]} here")
-            wanted[there] = (here, jax.tree.map(lambda m: np.zeros(m.shape, m.dtype), _dict_get(saved, there)))
+            wanted[there] = (here, jax.tree.map(lambda m: np.zeros(m.shape, m.dtype), get_path(saved, there)))
     item = {}
     for there, (_, zeros) in wanted.items():
-        node = item
-        names = there.split(".")
-        for name in names[:-1]:
-            node = node.setdefault(name, {})
-        node[names[-1]] = zeros
+        item = set_path(item, there, zeros)
     restore_args = jax.tree.map(lambda _: ocp.RestoreArgs(restore_type=np.ndarray), item)
     restored = ocp.PyTreeCheckpointer().restore(_item(config.init_from, step), args=ocp.args.PyTreeRestore(
         item, restore_args=restore_args, partial_restore=True))
-    for there, (here, _) in wanted.items():
-        targets[here] = _dict_get(restored, there)
-    return targets
+    return {here: get_path(restored, there) for there, (here, _) in wanted.items()}
 
 
 def apply_parts(state, parts: dict[str, Any], seeds: int):
@@ -170,7 +158,6 @@ def apply_parts(state, parts: dict[str, Any], seeds: int):
 
     for path, value in parts.items():
         current = get_path(state, path)
-        value = jax.tree.map(lambda v, c: jnp.asarray(np.broadcast_to(v, (seeds,) + v.shape[1:]), c.dtype), value,
-                             current)
-        state = set_path(state, path, jax.tree.unflatten(jax.tree.structure(current), jax.tree.leaves(value)))
+        state = set_path(state, path, jax.tree.map(
+            lambda v, c: jnp.asarray(np.broadcast_to(v, (seeds,) + v.shape[1:]), c.dtype), value, current))
     return state

@@ -6,9 +6,10 @@ import dataclasses
 
 
 def get_path(tree, path: str):
-    """The field at a dotted path of nested dataclasses ("agent.actor_opt_state")."""
+    """The field at a dotted path of nested dataclasses ("agent.actor_opt_state"), or of nested dicts keyed by
+    field name (a checkpoint's saved tree)."""
     for name in path.split("."):
-        tree = getattr(tree, name)
+        tree = tree[name] if isinstance(tree, dict) else getattr(tree, name)
     return tree
 
 
@@ -44,8 +45,11 @@ def find_field(tree, name: str, prefix: str = "") -> str | None:
 
 
 def set_path(tree, path: str, value):
-    """``tree`` with the field at a dotted path replaced, level by level."""
+    """``tree`` with the field at a dotted path replaced, level by level; in nested dicts, missing levels are
+    made."""
     head, _, rest = path.partition(".")
+    if isinstance(tree, dict):
+        return {**tree, head: set_path(tree.get(head, {}), rest, value) if rest else value}
     return replace(tree, **{head: set_path(getattr(tree, head), rest, value) if rest else value})
 
 

@@ -87,17 +87,17 @@ def batched_search(networks: Networks, critic_params, obs: jax.Array, mu: jax.Ar
     """``search.spg_search`` of every row of a batch (obs [B, O], mu and stored [B, A], noise [B, M, A]),
     candidates scored by Q_1 (``search_critic="q1"``) or by min(Q_1, Q_2) (``"min"``)."""
 
-    def q_for_state(obs_row):
-        def q(actions):  # actions [..., A] -> Q [...]
-            obs_b = jnp.broadcast_to(obs_row, actions.shape[:-1] + obs_row.shape)
-            if search_critic == "q1":  # the first critic alone (networks.q1_apply), not both and discard one
-                return networks.q1_apply(critic_params, obs_b, actions)
-            return jnp.min(networks.critic_apply(critic_params, obs_b, actions), axis=0)
+    # The first critic alone (networks.q1_apply), not both and discard one; or the min of the critics.
+    score = networks.q1_apply if search_critic == "q1" else \
+        (lambda params, o, a: jnp.min(networks.critic_apply(params, o, a), axis=0))
+    return jax.vmap(lambda o, m, a, n: spg_search(state_scorer(score, critic_params, o), m, a, n, sigma2, rounds,
+                                                  unroll))(obs, mu, stored, noise)
 
-        return q
 
-    return jax.vmap(lambda o, m, a, n: spg_search(q_for_state(o), m, a, n, sigma2, rounds, unroll))(
-        obs, mu, stored, noise)
+def state_scorer(apply_fn, params, obs_row: jax.Array):
+    """``actions [..., A] -> apply_fn(params, obs, actions) [...]`` for one state ``obs_row`` [O], broadcast over
+    the candidates: the score function a search takes."""
+    return lambda actions: apply_fn(params, jnp.broadcast_to(obs_row, actions.shape[:-1] + obs_row.shape), actions)
 
 
 def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_critic: str = "q1",

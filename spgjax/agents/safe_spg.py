@@ -33,7 +33,7 @@ from spgjax import ops
 from spgjax.agents.base import Agent, ReadsThrough
 from spgjax.agents.cost_critic import CostCriticState, make_cost_critic
 from spgjax.agents.offpolicy import (AgentState, AlgoSpec, gaussian_act, init_agent, make_update, spgr_loss,
-                                     target_action)
+                                     state_scorer, target_action)
 from spgjax.config import TrainConfig
 from spgjax.networks import Networks, make_networks
 from spgjax.replay import Transition
@@ -61,19 +61,8 @@ def batched_safe_search(networks: Networks, cost_networks: Networks, critic_para
     """``search.safe_spg_search`` of every row of a batch (obs [B, O], mu and stored [B, A], noise [B, M, A]),
     candidates scored by Q_1 and Q^c."""
 
-    def scores(obs_row):
-        def q(actions):  # actions [..., A] -> [...]
-            return networks.q1_apply(critic_params, jnp.broadcast_to(obs_row, actions.shape[:-1] + obs_row.shape),
-                                     actions)
-
-        def qc(actions):
-            return cost_networks.q1_apply(cost_params, jnp.broadcast_to(obs_row, actions.shape[:-1] + obs_row.shape),
-                                          actions)
-
-        return q, qc
-
     def row(o, m, a, n):
-        q, qc = scores(o)
+        q, qc = state_scorer(networks.q1_apply, critic_params, o), state_scorer(cost_networks.q1_apply, cost_params, o)
         return safe_spg_search(q, qc, m, a, n, sigma2, rounds, delta1, delta2, cost_test, unroll)
 
     return jax.vmap(row)(obs, mu, stored, noise)
