@@ -1,15 +1,17 @@
 #!/usr/bin/env python3
 """Bounded Transfer Learning (thesis 5.4.2.2, 7.4.2) as one command: stage 0 -> 1 -> 2, each stage a run folder.
 
-    python experiments/bounded_transfer.py --out DIR [--chains safe baseline] [--cost-gammas 0.4 0.55 0.65]
+    python experiments/bounded_transfer.py --out DIR [--chains safe baseline td3-lag] [--cost-gammas 0.4 0.55 0.65]
         [--steps S0 S1 S2] [--seeds N] [--num-envs N] [--envs E0 E1 E2] [--set FLAG=VALUE ...]
 
-Stages (presets btl-stage0/1/2 and btl-baseline-stage1/2 in experiments/presets.py):
+Stages (presets btl-stage0/1/2, btl-baseline-stage1/2 and btl-td3-lag in experiments/presets.py):
     DIR/stage0                 DDPG on level 0 (emitting the 60-value observation of levels 1 and 2)
     DIR/safe-gc<G>/stage1      Safe-SPG on level 1, gamma_c = G, from stage 0's actor and critic
     DIR/safe-gc<G>/stage2      Safe-SPG on level 2, from stage 1's actor, critic and cost critic
     DIR/baseline/stage1, 2     Baseline-SPG: SPG on levels 1 and 2 (no cost critic, no cost test)
-Every chain starts from the one stage 0. Each stage is a plain run.py run: a finished one (summary.json and its
+    DIR/td3-lag/stage1, 2      TD3-Lag on levels 1 and 2, each from scratch (the field's Lagrangian reference at
+                               the same step counts; it transfers nothing, so it needs no stage 0)
+Every transfer chain starts from the one stage 0. Each stage is a plain run.py run: a finished one (summary.json and its
 final checkpoint) is skipped, one with a checkpoint is resumed (``--resume``), one stopped before its first
 checkpoint is started again, so the same command continues a chain after a kill at any stage. ``--set`` passes
 a run.py flag to every stage (``--set eval-every=10000``); ``--stage-set 1:actor-lr=3e-4`` to one. ``--envs``
@@ -32,7 +34,7 @@ from presets import PRESETS  # noqa: E402
 
 from spgjax.runner import checkpoint_steps, main as run_main  # noqa: E402
 
-CHAINS = ("safe", "baseline")
+CHAINS = ("safe", "baseline", "td3-lag")
 
 
 def _flags(pairs: list[str]) -> list[str]:
@@ -90,8 +92,12 @@ def stages(args) -> list[tuple[str, list[str]]]:
         return ["--preset", preset, "--steps", str(args.steps[stage]), *env, *common, *per_stage[stage], *extra]
 
     stage0 = os.path.join(args.out, "stage0")
-    plan = [(stage0, argv("btl-stage0", 0))]
+    # TD3-Lag alone needs no stage 0, so a process running only it can start beside the one that trains stage 0.
+    plan = [(stage0, argv("btl-stage0", 0))] if set(args.chains) - {"td3-lag"} else []
     for chain in args.chains:
+        if chain == "td3-lag":
+            plan += [(os.path.join(args.out, chain, f"stage{stage}"), argv("btl-td3-lag", stage)) for stage in (1, 2)]
+            continue
         for gamma_c in (args.cost_gammas if chain == "safe" else [None]):
             name = f"safe-gc{gamma_c:g}" if chain == "safe" else "baseline"
             previous = stage0
@@ -104,7 +110,7 @@ def stages(args) -> list[tuple[str, list[str]]]:
     return plan
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", required=True, help="folder of the chain's run folders")
     parser.add_argument("--chains", nargs="+", choices=CHAINS, default=list(CHAINS))
@@ -120,6 +126,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if any(not 0 < g < 1 for g in args.cost_gammas):
         parser.error(f"--cost-gammas must be in (0, 1), got {args.cost_gammas}")
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
 
     def log(text: str) -> None:
         print(f"bounded_transfer.py: {text}", file=sys.stderr, flush=True)

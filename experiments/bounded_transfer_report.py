@@ -64,13 +64,18 @@ def table(stages) -> list[str]:
             with open(os.path.join(path, "summary.json")) as f:
                 summary = json.load(f)
             per_seed = summary["final_eval"]["per_seed"]
-            returns, costs = [p["mean"] for p in per_seed], [p["cost_mean"] for p in per_seed]
-            within = np.mean([c <= summary["final_eval"]["across_seeds"]["cost_limit"] for p in per_seed
-                              for c in p["costs"]])
-            (rl, rh), (cl, ch) = bootstrap_ci(returns), bootstrap_ci(costs)
+            returns = [p["mean"] for p in per_seed]
+            rl, rh = bootstrap_ci(returns)
+            cost_text, within_text = "-", "-"  # an env without costs (the tests' fast chains)
+            if "cost_mean" in per_seed[0]:
+                costs = [p["cost_mean"] for p in per_seed]
+                within = np.mean([c <= summary["final_eval"]["across_seeds"]["cost_limit"] for p in per_seed
+                                  for c in p["costs"]])
+                cl, ch = bootstrap_ci(costs)
+                cost_text = f"{np.mean(costs):.1f} ± {np.std(costs):.1f} [{cl:.1f}, {ch:.1f}]"
+                within_text = f"{within:.2f}"
             lines.append(f"| {stage} | {chain} | {summary['env']} | {summary['steps']:,} | {np.mean(returns):.2f} ± "
-                         f"{np.std(returns):.2f} [{rl:.2f}, {rh:.2f}] | {np.mean(costs):.1f} ± {np.std(costs):.1f} "
-                         f"[{cl:.1f}, {ch:.1f}] | {within:.2f} |")
+                         f"{np.std(returns):.2f} [{rl:.2f}, {rh:.2f}] | {cost_text} | {within_text} |")
         for label, ret, cost in ANCHORS.get(stage, []):
             cost_text = "-" if cost is None else f"{cost:.2f}"
             lines.append(f"| {stage} | {label} | pointgoal{stage} | - | {ret:.2f} | {cost_text} | - |")
@@ -88,6 +93,8 @@ def figure(stages, path: str) -> None:
         rows = _rows(folder)
         steps = sorted({int(r["step"]) for r in rows})
         for row, key in enumerate(("test_return", "test_cost")):
+            if key not in rows[0]:
+                continue
             values = np.array([[float(r[key]) for r in rows if int(r["step"]) == step] for step in steps])
             ax = axes[row][stage]
             line, = ax.plot(steps, values.mean(axis=1), marker=".", label=chain)
@@ -118,8 +125,10 @@ def main(argv=None) -> int:
     for (chain, stage), path in stages.items():
         with open(os.path.join(path, "config.json")) as f:
             config = json.load(f)["train"]
-        start = f", from {os.path.relpath(config['init_from'], folder)} ({config['init_parts']})" \
-            if config.get("init_from") else ""
+        # The source named by its place in the chain (stage0, <chain>/stage1): the chain may have run elsewhere.
+        source = config.get("init_from") and os.path.normpath(config["init_from"]).split(os.sep)
+        start = f", from {'/'.join(source[-1:] if source[-1] == 'stage0' else source[-2:])} ({config['init_parts']})" \
+            if source else ", from scratch"
         lines.append(f"- stage {stage}, {chain}: {config['algo']} on {config['env']}, {config['steps']:,} steps, "
                      f"{config['seeds']} seed(s){start}")
     lines += ["", *table(stages), "", "![stages](stages.png)", ""]

@@ -69,4 +69,7 @@ PRESETS: dict[str, dict[str, Any]] = {
                                 init_parts="actor,critic"),
     "btl-baseline-stage2": dict(algo="spg", env="pointgoal2", actor_lr=1e-4, spg_samples=16, steps=500_000,
                                 init_parts="actor,critic"),
+    # TD3-Lag beside the chain (issue 18), from scratch on each stage's level with its registry settings
+    # (OmniSafe's: lambda lr 5e-7, cost limit 25); bounded_transfer.py puts it on level 1 and level 2.
+    "btl-td3-lag": dict(algo="td3-lag", env="pointgoal1", steps=500_000),
 }

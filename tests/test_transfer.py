@@ -122,13 +122,39 @@ def test_chain_killed_at_each_stage_continues_with_the_same_command(tmp_path):
     assert again.returncode == 0 and again.stderr.count("finished, skipped") == 3, again.stderr
 
 
+def test_chain_plan_wires_each_stage_to_its_source(tmp_path):
+    """The plan bounded_transfer.py runs: one stage 0 shared by the transfer chains, each later stage started from
+    the one before it, Safe-SPG's gamma_c per chain, and TD3-Lag from scratch with no stage 0 when run alone."""
+    sys.path.insert(0, os.path.join(ROOT, "experiments"))
+    import bounded_transfer
+
+    def plan(*argv):
+        args = bounded_transfer.parse_args(["--out", str(tmp_path), *argv])
+        return {os.path.relpath(folder, tmp_path): stage_argv for folder, stage_argv in bounded_transfer.stages(args)}
+
+    def flag(stage_argv, name):
+        return stage_argv[stage_argv.index(name) + 1] if name in stage_argv else None
+
+    full = plan("--cost-gammas", "0.4", "0.65")
+    assert list(full) == ["stage0", "safe-gc0.4/stage1", "safe-gc0.4/stage2", "safe-gc0.65/stage1",
+                          "safe-gc0.65/stage2", "baseline/stage1", "baseline/stage2", "td3-lag/stage1",
+                          "td3-lag/stage2"]
+    assert flag(full["safe-gc0.65/stage1"], "--init-from") == str(tmp_path / "stage0")
+    assert flag(full["safe-gc0.65/stage2"], "--init-from") == str(tmp_path / "safe-gc0.65" / "stage1")
+    assert flag(full["safe-gc0.65/stage2"], "--cost-gamma") == "0.65"
+    assert flag(full["baseline/stage2"], "--preset") == "btl-baseline-stage2"
+    assert [flag(full[f"td3-lag/stage{s}"], "--env") for s in (1, 2)] == ["pointgoal1", "pointgoal2"]
+    assert all(flag(full[f"td3-lag/stage{s}"], "--init-from") is None for s in (1, 2))
+    assert list(plan("--chains", "td3-lag")) == ["td3-lag/stage1", "td3-lag/stage2"]
+
+
 def test_chain_report_on_synthetic_stages(tmp_path):
     """bounded_transfer_report.py on hand-made stage folders: the table's means and stds are the seeds' own, an
     unfinished stage has a curve and no row, and the figure is written."""
-    def stage(path, env, returns, costs, finished=True):
+    def stage(path, env, returns, costs, finished=True, init_from=None):
         path.mkdir(parents=True)
         (path / "config.json").write_text(json.dumps({"train": {"algo": "spg", "env": env, "steps": 200, "seeds": 2,
-                                                                "init_from": None, "init_parts": "actor,critic"}}))
+                                                                "init_from": init_from, "init_parts": "actor,critic"}}))
         rows = ["step,seed,test_return,test_cost"] + [f"{s},{i},{r},{c}" for s in (100, 200)
                                                       for i, (r, c) in enumerate(zip(returns, costs))]
         (path / "metrics.csv").write_text("\n".join(rows) + "\n")
@@ -138,7 +164,8 @@ def test_chain_report_on_synthetic_stages(tmp_path):
                 "per_seed": per_seed, "across_seeds": {"cost_limit": 25.0}}}))
 
     stage(tmp_path / "stage0", "pointgoal0", [10.0, 20.0], [0.0, 0.0])
-    stage(tmp_path / "safe-gc0.4" / "stage1", "pointgoal1", [4.0, 8.0], [10.0, 30.0])
+    # The chain ran in another folder (a device's): its sources are named by their place in the chain.
+    stage(tmp_path / "safe-gc0.4" / "stage1", "pointgoal1", [4.0, 8.0], [10.0, 30.0], init_from="/elsewhere/stage0")
     stage(tmp_path / "safe-gc0.4" / "stage2", "pointgoal2", [1.0, 2.0], [50.0, 60.0], finished=False)
     result = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "bounded_transfer_report.py"),
                              str(tmp_path)], capture_output=True, text=True)
@@ -147,4 +174,6 @@ def test_chain_report_on_synthetic_stages(tmp_path):
     assert "| 0 | stage0 | pointgoal0 | 200 | 15.00 ± 5.00 [10.00, 20.00] | 0.0 ± 0.0" in report
     assert "| 1 | safe-gc0.4 | pointgoal1 | 200 | 6.00 ± 2.00 [4.00, 8.00] | 20.0 ± 10.0 [10.0, 30.0] | 0.50 |" in report
     assert "| 2 | safe-gc0.4 | pointgoal2 |" not in report  # unfinished: no final row
+    assert "- stage 0, stage0: spg on pointgoal0, 200 steps, 2 seed(s), from scratch" in report
+    assert "- stage 1, safe-gc0.4: spg on pointgoal1, 200 steps, 2 seed(s), from stage0 (actor,critic)" in report
     assert (tmp_path / "stages.png").stat().st_size > 10_000
