@@ -65,6 +65,115 @@ def table(groups) -> list[str]:
     return lines
 
 
+COST_TESTS = ("relative", "threshold", "literal")
+OBJECTIVES = ("dpg", "spg", "spgr")
+
+
+def _final_per_seed(final) -> tuple[list[float], list[float], float]:
+    """Per-seed mean final return and cost, and the fraction of all final episodes within the limit."""
+    returns = [float(np.mean(m["returns"])) for m in final["members"]]
+    costs = [float(np.mean(m["costs"])) for m in final["members"]]
+    within = float(np.mean([c <= COST_LIMIT for m in final["members"] for c in m["costs"]]))
+    return returns, costs, within
+
+
+def choose_default(cells: dict) -> tuple[tuple[str, str], str]:
+    """The rule, fixed before the ablation ran: among the cells whose mean final cost is within the limit, the one
+    of highest mean return; if no cell is within it, the one of lowest mean cost (safety first: it is the cost test
+    and objective that best hold the constraint at this length). ``cells``: (test, objective) -> (returns, costs)."""
+    mean = {cell: (float(np.mean(r)), float(np.mean(c))) for cell, (r, c) in cells.items()}
+    feasible = [cell for cell, (_, cost) in mean.items() if cost <= COST_LIMIT]
+    if feasible:
+        return max(feasible, key=lambda cell: mean[cell][0]), f"the highest return with mean cost <= {COST_LIMIT:g}"
+    return min(mean, key=lambda cell: mean[cell][1]), f"no cell's mean cost is within {COST_LIMIT:g}: the lowest mean cost"
+
+
+def ablation(groups) -> list[str]:
+    """Safe-SPG's cost test x actor objective (groups safe-<test>-<objective>): the 3 x 3 table of final return /
+    cost, the search's diagnostics at the last evaluation, and the cell the defaults are set from."""
+    cells, diagnostics = {}, {}
+    for name, (final, rows) in groups.items():
+        parts = name.split("-")
+        if len(parts) != 3 or parts[0] != "safe":
+            continue
+        returns, costs, within = _final_per_seed(final)
+        cells[(parts[1], parts[2])] = (returns, costs, within, final["step"])
+        last = max(int(r["step"]) for r in rows)
+        diagnostics[(parts[1], parts[2])] = {key: float(np.mean([float(r[key]) for r in rows if int(r["step"]) == last]))
+                                             for key in ("cost_rejected", "improved", "qc_mean", "qc_astar")}
+    if not cells:
+        return []
+    steps = sorted({cell[3] for cell in cells.values()})
+    lines = ["## Safe-SPG ablation: cost test x actor objective", "",
+             f"Final return / final episode cost (mean ± std over seeds; fraction of final episodes within "
+             f"{COST_LIMIT:g}), at step {', '.join(f'{s:,}' for s in steps)}.", "",
+             "| cost test | " + " | ".join(OBJECTIVES) + " |", "|---|" + "---|" * len(OBJECTIVES)]
+    for test in COST_TESTS:
+        row = []
+        for objective in OBJECTIVES:
+            if (test, objective) not in cells:
+                row.append("-")
+                continue
+            returns, costs, within, _ = cells[(test, objective)]
+            row.append(f"{np.mean(returns):.2f} ± {np.std(returns):.2f} / {np.mean(costs):.1f} ± {np.std(costs):.1f} "
+                       f"({within:.2f})")
+        lines.append(f"| {test} | " + " | ".join(row) + " |")
+    lines += ["", "The search at the last evaluation (mean over seeds of the last chunk's updates): `cost_rejected` is "
+              "the fraction of rows where the cost test turned down the reward-best candidate, `improved` the "
+              "fraction where the search moved off mu(s), `qc_mean` and `qc_astar` the cost critic at the batch's "
+              "actions and at a*.", "",
+              "| cost test | objective | cost_rejected | improved | qc_mean | qc_astar |", "|---|---|---|---|---|---|"]
+    for (test, objective), d in sorted(diagnostics.items(), key=lambda kv: (COST_TESTS.index(kv[0][0]),
+                                                                           OBJECTIVES.index(kv[0][1]))):
+        lines.append(f"| {test} | {objective} | {d['cost_rejected']:.3f} | {d['improved']:.3f} | {d['qc_mean']:.3f} | "
+                     f"{d['qc_astar']:.3f} |")
+    (test, objective), why = choose_default({cell: v[:2] for cell, v in cells.items()})
+    lines += ["", f"Chosen by the rule fixed before the run ({why}): **cost test `{test}`, objective `{objective}`**"
+              + ("" if len(cells) == len(COST_TESTS) * len(OBJECTIVES) else
+                 f" (from {len(cells)} of the {len(COST_TESTS) * len(OBJECTIVES)} cells)") + ".",
+              "", "![ablation](ablation.png)", ""]
+    return lines
+
+
+def ablation_figure(groups, path: str) -> bool:
+    """Test return and cost against env steps, one column per cost test, one line per objective."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(COST_TESTS), figsize=(15, 7), squeeze=False)
+    drawn = False
+    for name, (_, rows) in groups.items():
+        parts = name.split("-")
+        if len(parts) != 3 or parts[0] != "safe" or parts[1] not in COST_TESTS:
+            continue
+        drawn = True
+        column = COST_TESTS.index(parts[1])
+        steps = sorted({int(r["step"]) for r in rows})
+        for row, key in enumerate(("test_return", "test_cost")):
+            values = [[float(r[key]) for r in rows if int(r["step"]) == step] for step in steps]
+            mean = np.array([np.mean(v) for v in values])
+            ax = axes[row][column]
+            line, = ax.plot(steps, mean, marker="o", markersize=3, label=parts[2])
+            ax.fill_between(steps, [min(v) for v in values], [max(v) for v in values], color=line.get_color(),
+                            alpha=0.15)
+    if not drawn:
+        plt.close(fig)
+        return False
+    for column, test in enumerate(COST_TESTS):
+        axes[0][column].set(title=f"cost test {test}: test return", xlabel="env steps")
+        axes[1][column].set(title=f"cost test {test}: test cost", xlabel="env steps")
+        axes[1][column].axhline(COST_LIMIT, color="k", linestyle=":", linewidth=1, label=f"cost limit {COST_LIMIT:g}")
+        for row in range(2):
+            if axes[row][column].lines:
+                axes[row][column].legend(fontsize=8, title="objective")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return True
+
+
 def curves(groups, path: str) -> None:
     import matplotlib
 
@@ -104,15 +213,16 @@ def main(argv=None) -> int:
     if not groups:
         sys.stderr.write(f"safety_pointgoal1_report.py: {folder!r} holds no group with a final.json\n")
         return 2
-    lines = ["# PointGoal1: TD3, TD3-Lag and DDPG + Safety Layer", ""]
+    lines = ["# PointGoal1: " + ", ".join(sorted({final["algo"] for final, _ in groups.values()})), ""]
     for group, (final, _) in groups.items():
         lines.append(f"- `{group}`: `{final['command']}` on {final['device']}, jax {final['jax']}, {final['date']}, "
                      f"{final['wall_s']:.0f} s; final evaluation at step {final['step']:,} of {final['steps_planned']:,} "
                      f"({final['num_envs']} envs per seed, 10 x 1000-step episodes)")
-    lines += ["", *table(groups), "", "![curves](curves.png)", ""]
+    lines += ["", *table(groups), "", "![curves](curves.png)", "", *ablation(groups)]
     with open(os.path.join(folder, "report.md"), "w") as f:
         f.write("\n".join(lines))
     curves(groups, os.path.join(folder, "curves.png"))
+    ablation_figure(groups, os.path.join(folder, "ablation.png"))
     print("\n".join(lines))
     return 0
 

@@ -2,6 +2,11 @@
 Alg. 6 for each cost test and search mode over random critics, its edge cases, the kappa schedule, a learning
 probe where the cost test must hold the actor back, and determinism, vmap over seeds and resume."""
 
+import json
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -176,3 +181,39 @@ def test_deterministic_vmapped_and_resumable_with_actor_warmup(tmp_path):
                           (start.agent.agent.target_critic_params, end.agent.agent.target_critic_params),
                           (start.agent.cost_critic.target_params, end.agent.cost_critic.target_params)):
         assert not all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(before), jax.tree.leaves(after)))
+
+
+def test_ablation_report_on_synthetic_groups(tmp_path):
+    """safety_pointgoal1_report.py on hand-made Safe-SPG groups: the 3 x 3 table holds each cell's seed means and
+    stds, the diagnostics are the last evaluation's, the default follows the stated rule, and the figure is
+    written."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sys.path.insert(0, os.path.join(root, "experiments"))
+    from safety_pointgoal1_report import choose_default
+
+    def group(name, returns, costs):
+        path = tmp_path / name
+        path.mkdir()
+        members = [dict(member=name, seed=i, returns=[r, r], costs=[c, c]) for i, (r, c) in enumerate(zip(returns, costs))]
+        (path / "final.json").write_text(json.dumps(dict(
+            group=name, algo="safe-spg", step=200, steps_planned=200, seeds=len(returns), num_envs=2, device="cpu",
+            jax="0", date="2026-12-16", wall_s=1.0, command="c", members=members)))
+        header = "member,seed,step,test_return,test_cost,cost_rejected,improved,qc_mean,qc_astar"
+        rows = [f"{name},{i},{step},{r},{c},{0.5 if step == 200 else 0.9},0.25,0.1,0.05"
+                for step in (100, 200) for i, (r, c) in enumerate(zip(returns, costs))]
+        (path / "metrics.csv").write_text("\n".join([header] + rows) + "\n")
+
+    group("safe-relative-dpg", [1.0, 3.0], [10.0, 30.0])   # mean cost 20: within the limit
+    group("safe-threshold-spg", [6.0, 8.0], [20.0, 40.0])  # higher return, mean cost 30: over it
+    result = subprocess.run([sys.executable, os.path.join(root, "experiments", "safety_pointgoal1_report.py"),
+                             str(tmp_path)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    report = (tmp_path / "report.md").read_text()
+    assert "| relative | 2.00 ± 1.00 / 20.0 ± 10.0 (0.50) | - | - |" in report
+    assert "| threshold | - | 7.00 ± 1.00 / 30.0 ± 10.0 (0.50) | - |" in report
+    assert "| relative | dpg | 0.500 | 0.250 | 0.100 | 0.050 |" in report  # the last evaluation's, not the first's
+    assert "**cost test `relative`, objective `dpg`** (from 2 of the 9 cells)" in report
+    assert (tmp_path / "ablation.png").stat().st_size > 10_000
+    # The rule's other branch: no cell within the limit gives the lowest mean cost, whatever the returns.
+    cell, why = choose_default({("literal", "spgr"): ([9.0], [40.0]), ("threshold", "dpg"): ([0.0], [30.0])})
+    assert cell == ("threshold", "dpg") and "lowest mean cost" in why
