@@ -103,6 +103,12 @@ def build_parser(presets: dict[str, dict[str, Any]] | None = None) -> OneLinePar
     run.add_argument("--resume", default=None, metavar="DIR",
                      help="Continue the run in DIR from its latest checkpoint, with its saved config.json.")
     run.add_argument("--quiet", action="store_true", help="No progress line.")
+    run.add_argument("--no-curves", dest="curves", action="store_false",
+                     help="Do not draw curves.png (test return, and cost where the env has one, against env steps) "
+                          "at the end of the run.")
+    run.add_argument("--tensorboard", action="store_true",
+                     help="Also write metrics.csv's rows as TensorBoard scalars under OUT/tensorboard/seed_<seed> "
+                          "(needs tensorboardX: pip install 'spgjax[tensorboard]').")
     run.add_argument("--devices", type=int, default=None, metavar="N",
                      help="Devices to shard the vmapped seeds across (spgjax/sharding.py); N must divide --seeds. "
                           "Default: the largest number of this machine's devices that divides --seeds. Results do not "

@@ -19,6 +19,8 @@ Output folder:
     metrics.csv    one row per evaluation per seed
     summary.json   final evaluation per seed and across seeds (deterministic: no timings)
     timing.json    compile time, wall time and steps/s (these differ from run to run)
+    curves.png     test return (and cost) against env steps, drawn when the run ends (--no-curves: not drawn)
+    tensorboard/   with --tensorboard: metrics.csv's rows as TensorBoard scalars, one event folder per seed
     checkpoints/   orbax checkpoints of the whole vmapped training state
 """
 
@@ -219,6 +221,7 @@ class Plan(NamedTuple):
     out: str
     resuming: bool  # continue the folder's run (from its latest checkpoint, or from the start if it has none)
     quiet: bool
+    outputs: dict[str, bool]  # curves (curves.png at the end), tensorboard (event files after every chunk)
     devices: int | None
     distributed: tuple[str, int, int] | None
     notes: list[str]  # lines to print first (a shortened warm-up, changed hyperparameters)
@@ -228,6 +231,12 @@ class Plan(NamedTuple):
 def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> Plan:
     """Parse and check everything before anything is written."""
     args = build_parser(presets).parse_args(argv)
+    if args.tensorboard:
+        from spgjax.plots import tensorboard_available
+
+        if not tensorboard_available():
+            raise ConfigError("--tensorboard needs tensorboardX, which is not installed; pip install "
+                              "'spgjax[tensorboard]' (or tensorboardX)")
     distributed = None
     given = [args.coordinator is not None, args.num_processes is not None, args.process_id is not None]
     if any(given):
@@ -261,7 +270,11 @@ def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> 
         # The same command on a folder stopped before its first checkpoint: start it again there.
         notes.append(f"{out} holds this run, stopped before its first checkpoint: starting it again")
         resuming = True
-    return Plan(config, hparams, out, resuming, args.quiet, args.devices, distributed, notes, {})
+    return Plan(config, hparams, out, resuming, args.quiet, _outputs(args), args.devices, distributed, notes, {})
+
+
+def _outputs(args) -> dict[str, bool]:
+    return {"curves": args.curves, "tensorboard": args.tensorboard}
 
 
 def _read_config(out: str) -> tuple[TrainConfig, HParams] | None:
@@ -300,7 +313,8 @@ def _prepare_resume(args, overrides: dict[str, Any], distributed, notes: list[st
     changed = {k: getattr(new_hparams, k) for k in HPARAM_FIELDS if getattr(new_hparams, k) != getattr(hparams, k)}
     if changed:
         notes.append("changed on resume: " + ", ".join(f"--{_flag(k)} {v:g}" for k, v in changed.items()))
-    return Plan(new_config, new_hparams, out, True, args.quiet, args.devices, distributed, notes, changed)
+    return Plan(new_config, new_hparams, out, True, args.quiet, _outputs(args), args.devices, distributed, notes,
+                changed)
 
 
 def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] | None = None) -> int:
@@ -320,17 +334,20 @@ def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] |
         jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes, process_id=process_id)
     try:
         return train_and_log(plan.config, plan.hparams, plan.out, resuming=plan.resuming, quiet=plan.quiet,
-                             devices=plan.devices, stop=stop, notes=plan.notes, changed_hparams=plan.changed_hparams)
+                             devices=plan.devices, stop=stop, notes=plan.notes, changed_hparams=plan.changed_hparams,
+                             **plan.outputs)
     except ConfigError as err:  # raised before anything is written (the device count)
         _fail(str(err))
 
 
 def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: bool = False, quiet: bool = False,
                   devices: int | None = None, stop: StopRequest | None = None, notes: Sequence[str] = (),
-                  changed_hparams: dict[str, float] | None = None) -> int:
+                  changed_hparams: dict[str, float] | None = None, curves: bool = True,
+                  tensorboard: bool = False) -> int:
     """Run (or resume) a sweep and write its folder. ``devices``: how many devices share the seeds
-    (``sharding.seed_device_count``; None picks the largest that divides the seed count). Returns the exit
-    status: 0, EXIT_DIVERGED, or the stop signal's (``stop``)."""
+    (``sharding.seed_device_count``; None picks the largest that divides the seed count). ``curves``: draw
+    curves.png when the run ends (finished or diverged); ``tensorboard``: event files after every chunk. Returns
+    the exit status: 0, EXIT_DIVERGED, or the stop signal's (``stop``)."""
     stop = stop or StopRequest()
     import jax
     import numpy as np
@@ -407,6 +424,11 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         log(f"spgjax: resumed from step {step}")
     columns = metric_columns(trainer.env.has_cost, trainer.metric_names())
     _write_rows(metrics_path, rows, columns)
+    board = None
+    if tensorboard and _is_writer():
+        from spgjax.plots import TensorBoardLog
+
+        board = TensorBoardLog(out, seeds, resumed_step=step)
     env_steps = int(gather(state.env_steps)[0])
     compiled = {}
     if env_steps < config.steps:
@@ -430,8 +452,11 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         dt = time.perf_counter() - t0
         env_steps = int(metrics.env_steps[0])
         fps = length / dt
-        rows.extend(metric_rows(metrics, seeds, trainer.env.has_cost, fps))
+        new_rows = metric_rows(metrics, seeds, trainer.env.has_cost, fps)
+        rows.extend(new_rows)
         _write_rows(metrics_path, rows, columns)
+        if board is not None:
+            board.write(new_rows)
         diverged = divergence(metrics, seeds)
         if diverged:
             where = (f"the last good checkpoint is step {last_saved}; continue from it with other hyperparameters, "
@@ -458,14 +483,27 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         log(f"step {env_steps:>9}/{config.steps}  {fps * config.seeds:>8.0f} steps/s  ETA {remaining:6.0f}s  "
             f"test return {float(np.mean(metrics.test_return)):9.2f}{cost_note}")
 
+    if board is not None:
+        board.close()
+
+    def draw() -> None:  # after everything else is written: a figure is never in the way of a checkpoint
+        if curves and _is_writer() and rows:
+            from spgjax.plots import draw_curves
+
+            draw_curves({config.algo: rows}, os.path.join(out, "curves.png"), f"{config.algo} on {config.env}",
+                        hparams.cost_limit if trainer.env.has_cost else None)
+
     if status == 0:
         if checkpointer.latest_step() != config.steps:
             _in_worker(lambda: checkpointer.save(config.steps, state))
         checkpointer.close()
         log(_write_summary(config, hparams, trainer, sweep, state, seeds, rows, out, gather, compile_s, t_start,
                            num_devices))
+        draw()
         return 0
     checkpointer.close()
+    if status == EXIT_DIVERGED:
+        draw()
     if stop.requested:
         sys.stderr.flush()
         os._exit(status)  # not a return: see StopRequest

@@ -16,7 +16,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN = [sys.executable, os.path.join(ROOT, "experiments", "run.py")]
 TINY = ["--env", "inverted_pendulum", "--eval-every", "200", "--warmup-steps", "200", "--batch-size", "32",
         "--actor-hidden", "32", "32", "--critic-hidden", "32", "32", "--episode-length", "100",
-        "--final-eval-episodes", "3", "--quiet"]
+        "--final-eval-episodes", "3", "--quiet", "--no-curves"]
 
 
 def run(args, env=None, **kw):

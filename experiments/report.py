@@ -1,0 +1,197 @@
+#!/usr/bin/env python3
+"""Tables and figures from run folders, in the thesis' form (Tables 7.4, 7.7 and 7.8, the figures of chapter 7).
+
+    python experiments/report.py RUN_DIR_OR_FOLDER... [--out DIR]
+
+Every run folder at or below the paths given (experiments/run.py's --out; a suite folder; a chain folder) is
+read. Runs of one algorithm on one env are pooled over their seeds when their settings agree (seed fields
+apart); runs that differ in settings are kept apart, each labelled by its folder. Writes to --out (default: the
+first path, or its parent when it is itself a run folder):
+
+    report.md          per env and algorithm: the final evaluation (mean over seeds of each seed's mean over its
+                       final episodes, with a 95% bootstrap interval over seeds; max and std over all final
+                       episodes of all seeds), episode cost for constrained envs, env steps/s per seed (median
+                       over chunks) and in all; then the aggregate across envs: the interquartile mean of
+                       min-max normalised final scores with a 95% stratified-bootstrap interval (rliable's method)
+    curves_<env>.png   test return against env steps, mean over seeds and the band between the lowest and
+                       highest seed, one line per algorithm; constrained envs add test cost with the cost limit
+    report.json        the table's figures, for other tools
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections import defaultdict
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from spgjax.analysis import (bootstrap_ci, find_runs, load_run, min_max_normalise,  # noqa: E402
+                             stratified_bootstrap_ci)
+from spgjax.plots import draw_curves  # noqa: E402
+
+# Settings that differ between runs of one experiment without making them different experiments.
+_POOLED_FIELDS = {"seed", "seeds", "out", "init_from"}
+
+
+def _settings(run) -> str:
+    train = {k: v for k, v in run["train"].items() if k not in _POOLED_FIELDS}
+    return json.dumps([train, run["hparams"]], sort_keys=True, default=str)
+
+
+def group_runs(runs: list[dict]) -> dict[tuple[str, str], list[dict]]:
+    """(env, label) -> runs. The label is the algorithm; where one env and algorithm have runs of different
+    settings, each such run's label adds its folder's name."""
+    by_algo = defaultdict(list)
+    for run in runs:
+        by_algo[(run["train"].get("env", "?"), run["train"].get("algo", "?"))].append(run)
+    groups = {}
+    for (env, algo), members in by_algo.items():
+        if len({_settings(r) for r in members}) == 1:
+            groups[(env, algo)] = members
+        else:
+            for r in members:
+                groups.setdefault((env, f"{algo} ({os.path.basename(r['folder'])})"), []).append(r)
+    return dict(sorted(groups.items()))
+
+
+def final_figures(members: list[dict]) -> dict | None:
+    """The pooled final evaluation of a group's finished runs (None when none has a summary)."""
+    per_seed = [p for r in members if r["summary"] for p in r["summary"]["final_eval"]["per_seed"]]
+    if not per_seed:
+        return None
+    means = [p["mean"] for p in per_seed]
+    episodes = np.concatenate([p["returns"] for p in per_seed])
+    low, high = bootstrap_ci(means)
+    figures = dict(seeds=len(per_seed), steps=sorted({r["summary"]["steps"] for r in members if r["summary"]}),
+                   seed_means=means, mean=float(np.mean(means)), ci=(low, high), max=float(episodes.max()),
+                   std=float(episodes.std()))
+    if "cost_mean" in per_seed[0]:
+        costs = [p["cost_mean"] for p in per_seed]
+        figures.update(cost_mean=float(np.mean(costs)), cost_ci=bootstrap_ci(costs),
+                       within=float(np.mean([c <= _limit(members) for p in per_seed for c in p["costs"]])))
+    fps = [float(row["fps"]) for r in members for row in r["rows"] if row.get("fps")]
+    if fps:
+        figures["fps_per_seed"] = float(np.median(fps))
+        figures["fps_total"] = float(np.median(fps)) * len(per_seed)
+    return figures
+
+
+def _limit(members: list[dict]) -> float:
+    return float(members[0]["hparams"].get("cost_limit", 25.0))
+
+
+def table(groups) -> tuple[list[str], dict]:
+    constrained = any(r["train"].get("env", "").startswith("pointgoal") for runs in groups.values() for r in runs)
+    header = "| env | algorithm | seeds | steps | final return, mean [95% CI] | max | std |"
+    rule = "|---|---|---|---|---|---|---|"
+    if constrained:
+        header += " episode cost, mean [95% CI] | episodes within limit |"
+        rule += "---|---|"
+    header += " steps/s per seed | steps/s in all |"
+    rule += "---|---|"
+    lines, data = [header, rule], {}
+    for (env, label), members in groups.items():
+        f = final_figures(members)
+        data[f"{env}/{label}"] = f
+        if f is None:
+            lines.append(f"| {env} | {label} | - | unfinished | - | - | - |" + (" - | - |" if constrained else "")
+                         + " - | - |")
+            continue
+        line = (f"| {env} | {label} | {f['seeds']} | {', '.join(f'{s:,}' for s in f['steps'])} | {f['mean']:.2f} "
+                f"[{f['ci'][0]:.2f}, {f['ci'][1]:.2f}] | {f['max']:.2f} | {f['std']:.2f} |")
+        if constrained:
+            line += (f" {f['cost_mean']:.1f} [{f['cost_ci'][0]:.1f}, {f['cost_ci'][1]:.1f}] | {f['within']:.2f} |"
+                     if "cost_mean" in f else " - | - |")
+        line += (f" {f['fps_per_seed']:,.0f} | {f['fps_total']:,.0f} |" if "fps_per_seed" in f else " - | - |")
+        lines.append(line)
+    return lines, data
+
+
+def aggregate(groups) -> tuple[list[str], dict]:
+    """IQM of min-max normalised final scores across envs per algorithm label, over the envs it ran on."""
+    scores = defaultdict(dict)
+    for (env, label), members in groups.items():
+        f = final_figures(members)
+        if f is not None:
+            scores[env][label] = np.asarray(f["seed_means"])
+    envs = [env for env, per in scores.items() if len(per) > 1]  # one algorithm alone has nothing to scale by
+    if not envs:
+        return [], {}
+    normalised = min_max_normalise({env: scores[env] for env in envs})
+    labels = sorted({label for env in envs for label in normalised[env]})
+    lines = ["| algorithm | envs | runs | IQM of normalised final return [95% CI] | mean |", "|---|---|---|---|---|"]
+    data = {}
+    for label in labels:
+        per_env = {env: normalised[env][label] for env in envs if label in normalised[env]}
+        point, low, high = stratified_bootstrap_ci(per_env)
+        runs = sum(len(v) for v in per_env.values())
+        data[label] = dict(envs=sorted(per_env), iqm=point, ci=(low, high),
+                           mean=float(np.mean(np.concatenate(list(per_env.values())))))
+        lines.append(f"| {label} | {len(per_env)} | {runs} | {point:.3f} [{low:.3f}, {high:.3f}] | "
+                     f"{data[label]['mean']:.3f} |")
+    return lines, data
+
+
+def curves(groups, folder: str) -> list[str]:
+    """One PNG per env (spgjax.plots.draw_curves); returns the files written."""
+    written = []
+    for env in sorted({env for env, _ in groups}):
+        members = {label: [row for r in runs for row in r["rows"]] for (e, label), runs in groups.items() if e == env}
+        limit = _limit(next(runs for (e, _), runs in groups.items() if e == env))
+        name = f"curves_{env}.png"
+        draw_curves(members, os.path.join(folder, name), env, limit)
+        written.append(name)
+    return written
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("paths", nargs="+", metavar="RUN_DIR", help="run folders, or folders holding them")
+    parser.add_argument("--out", default=None, help="where report.md, report.json and the figures go")
+    args = parser.parse_args(argv)
+    missing = [p for p in args.paths if not os.path.isdir(p)]
+    if missing:
+        print(f"report.py: error: no such folder: {', '.join(missing)}", file=sys.stderr)
+        return 2
+    folders = find_runs(args.paths)
+    if not folders:
+        print(f"report.py: error: no run folder (config.json and metrics.csv) at or below {', '.join(args.paths)}",
+              file=sys.stderr)
+        return 2
+    out = args.out or (os.path.dirname(os.path.normpath(args.paths[0])) if folders == [os.path.normpath(args.paths[0])]
+                       else args.paths[0])
+    os.makedirs(out, exist_ok=True)
+    groups = group_runs([load_run(f) for f in folders])
+    table_lines, table_data = table(groups)
+    aggregate_lines, aggregate_data = aggregate(groups)
+    figures = curves(groups, out)
+    lines = ["# Report", "", f"{len(folders)} run folder(s): " + ", ".join(os.path.relpath(f, out) for f in folders),
+             "", "## Final evaluation", "",
+             "Each seed's final weights over its final episodes (thesis protocol: 10 deterministic 1000-step "
+             "episodes). The mean is over seeds, with a 95% percentile-bootstrap interval; max and std are over all "
+             "final episodes of all seeds. steps/s: env steps a second while training (median over chunks, "
+             "evaluation included), per seed and for all seeds of the program together.", "", *table_lines, ""]
+    if aggregate_lines:
+        lines += ["## Across envs", "",
+                  "Interquartile mean of final returns, each env's min-max normalised over this report's runs (0: "
+                  "the lowest seed mean on that env, 1: the highest), with a 95% stratified-bootstrap interval "
+                  "(seeds resampled within each env; rliable's method). It ranks the algorithms of this report "
+                  "only.", "", *aggregate_lines, ""]
+    lines += ["## Learning curves", ""] + [f"![{name}]({name})" for name in figures] + [""]
+    with open(os.path.join(out, "report.md"), "w") as f:
+        f.write("\n".join(lines))
+    with open(os.path.join(out, "report.json"), "w") as f:
+        json.dump(dict(runs=[os.path.relpath(p, out) for p in folders], final=table_data, aggregate=aggregate_data),
+                  f, indent=1, default=list)
+    print("\n".join(table_lines + [""] + aggregate_lines))
+    print(f"report.py: wrote {os.path.join(out, 'report.md')} and {len(figures)} figure(s)", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,124 @@
+"""Reports: the statistics (spgjax/analysis.py) against known values, experiments/report.py on synthetic run
+folders (known means, intervals, aggregate and figures), and run.py's own outputs (curves.png, --tensorboard)."""
+
+import glob
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from spgjax.analysis import bootstrap_ci, find_runs, iqm, min_max_normalise, stratified_bootstrap_ci
+from test_cli import ROOT, TINY, run
+
+REPORT = [sys.executable, os.path.join(ROOT, "experiments", "report.py")]
+
+
+def test_iqm_is_rliables_trimmed_mean():
+    assert iqm(np.arange(8.0)) == pytest.approx(np.mean([2, 3, 4, 5]))  # drops 2 from each end
+    assert iqm(np.arange(10.0)) == pytest.approx(np.mean([2, 3, 4, 5, 6, 7]))
+    assert iqm([1.0, 2.0, 3.0]) == pytest.approx(2.0)  # fewer than 4 values: nothing dropped
+    assert iqm([0.0, 0.0, 1.0, 100.0]) == pytest.approx(0.5)  # the outlier is gone
+
+
+def test_bootstrap_intervals():
+    assert bootstrap_ci([2.0, 2.0, 2.0]) == (2.0, 2.0)
+    low, high = bootstrap_ci([0.0, 10.0])  # the mean of two resampled values: 0, 5 or 10
+    assert (low, high) == (0.0, 10.0)
+    values = np.random.default_rng(1).normal(size=400)
+    low, high = bootstrap_ci(values)
+    half = 1.96 * values.std() / np.sqrt(values.size)  # the normal interval it should approach
+    assert low == pytest.approx(values.mean() - half, abs=0.03) and high == pytest.approx(values.mean() + half, abs=0.03)
+    point, low, high = stratified_bootstrap_ci({"a": [1.0, 1.0], "b": [3.0]}, statistic=np.mean)
+    assert (point, low, high) == (pytest.approx(5 / 3), pytest.approx(5 / 3), pytest.approx(5 / 3))
+    point, low, high = stratified_bootstrap_ci({"a": [0.0, 1.0], "b": [0.0, 1.0]}, statistic=np.mean)
+    assert point == 0.5 and low < 0.5 < high and 0.0 <= low and high <= 1.0
+    with pytest.raises(ValueError):
+        bootstrap_ci([])
+    normalised = min_max_normalise({"e": {"x": np.array([0.0, 10.0]), "y": np.array([5.0])}})
+    assert normalised["e"]["x"].tolist() == [0.0, 1.0] and normalised["e"]["y"].tolist() == [0.5]
+
+
+def _run_folder(path, algo, env, seed_means, costs=None, steps=200, settings=None):
+    """A run folder as run.py writes it, each seed's final episodes all equal to its mean."""
+    path.mkdir(parents=True)
+    seeds = len(seed_means)
+    (path / "config.json").write_text(json.dumps({"train": {"algo": algo, "env": env, "steps": steps, "seeds": seeds,
+                                                            "seed": 0, **(settings or {})},
+                                                  "hparams": {"cost_limit": 25.0}}))
+    header = "step,seed,test_return" + (",test_cost" if costs else "") + ",fps"
+    lines = [header]
+    for step in (100, 200):
+        for i, mean in enumerate(seed_means):
+            lines.append(f"{step},{i},{mean * step / 200}" + (f",{costs[i]}" if costs else "") + ",50.0")
+    (path / "metrics.csv").write_text("\n".join(lines) + "\n")
+    per_seed = []
+    for i, mean in enumerate(seed_means):
+        p = {"seed": i, "mean": mean, "max": mean, "std": 0.0, "returns": [mean, mean]}
+        if costs:
+            p.update(cost_mean=costs[i], costs=[costs[i], costs[i]])
+        per_seed.append(p)
+    (path / "summary.json").write_text(json.dumps({"algo": algo, "env": env, "steps": steps,
+                                                   "final_eval": {"per_seed": per_seed}}))
+
+
+def test_report_on_synthetic_runs(tmp_path):
+    suite = tmp_path / "suite"
+    _run_folder(suite / "hopper" / "spg", "spg", "hopper", [10.0, 20.0, 30.0])
+    _run_folder(suite / "hopper" / "td3", "td3", "hopper", [0.0, 0.0, 0.0])
+    _run_folder(suite / "ant" / "spg", "spg", "ant", [5.0, 5.0])
+    _run_folder(suite / "ant" / "td3", "td3", "ant", [1.0, 3.0])
+    _run_folder(suite / "pg1" / "td3-lag", "td3-lag", "pointgoal1", [2.0, 4.0], costs=[10.0, 50.0])
+    # Two seeds of one experiment in two folders pool; another setting stays apart, named by its folder.
+    _run_folder(suite / "ant" / "ddpg-a", "ddpg", "ant", [2.0], settings={"batch_size": 64})
+    _run_folder(suite / "ant" / "ddpg-b", "ddpg", "ant", [4.0], settings={"batch_size": 256})
+    (suite / "notes").mkdir()  # not a run folder: skipped
+    assert len(find_runs([str(suite)])) == 7
+    result = subprocess.run(REPORT + [str(suite)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    report = (suite / "report.md").read_text()
+    # Mean over seeds of the seed means; the interval is the bootstrap's; max and std over all final episodes.
+    low, high = bootstrap_ci([10.0, 20.0, 30.0])
+    assert f"| hopper | spg | 3 | 200 | 20.00 [{low:.2f}, {high:.2f}] | 30.00 | 8.16 |" in report
+    assert "| ant | ddpg (ddpg-a) | 1 | 200 | 2.00 [2.00, 2.00] |" in report
+    assert "| pointgoal1 | td3-lag | 2 | 200 | 3.00 [2.00, 4.00] | 4.00 | 1.00 | 30.0 [10.0, 50.0] | 0.50 | 50 | 100 |" \
+        in report
+    data = json.loads((suite / "report.json").read_text())
+    # Normalised: hopper spg seeds 1/3, 2/3, 1 and td3 0; ant (lowest 1, highest 5) spg 1, 1 and td3 0, 0.5.
+    # spg's IQM over its five normalised runs [1/3, 2/3, 1, 1, 1] drops one from each end: (2/3 + 1 + 1) / 3.
+    assert data["aggregate"]["spg"]["iqm"] == pytest.approx((2 / 3 + 1 + 1) / 3)
+    assert data["aggregate"]["td3"]["iqm"] == pytest.approx(np.mean([0.0, 0.0, 0.0]))  # [0, 0, 0, 0, 0.5]
+    assert data["aggregate"]["spg"]["envs"] == ["ant", "hopper"]
+    for env in ("hopper", "ant", "pointgoal1"):
+        assert (suite / f"curves_{env}.png").stat().st_size > 10_000
+    bad = subprocess.run(REPORT + [str(tmp_path / "nowhere")], capture_output=True, text=True)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+    empty = subprocess.run(REPORT + [str(suite / "notes")], capture_output=True, text=True)
+    assert empty.returncode == 2 and "no run folder" in empty.stderr
+
+
+def test_run_writes_curves_and_tensorboard_events(tmp_path):
+    args = [a for a in TINY if a != "--no-curves"] + ["--algo", "ddpg", "--steps", "400", "--seeds", "2",
+                                                      "--tensorboard", "--out", str(tmp_path / "r")]
+    result = run(args)
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "r" / "curves.png").stat().st_size > 10_000
+    for seed in (0, 1):
+        events = glob.glob(str(tmp_path / "r" / "tensorboard" / f"seed_{seed}" / "events.out.tfevents.*"))
+        assert len(events) == 1
+        data = open(events[0], "rb").read()
+        assert b"test_return" in data and b"critic_loss" in data
+    assert not (tmp_path / "r" / "tensorboard" / "seed_2").exists()
+
+
+def test_tensorboard_without_tensorboardx_is_refused_before_anything(monkeypatch, tmp_path):
+    import spgjax.plots
+    from spgjax.config import ConfigError
+    from spgjax.runner import _prepare
+
+    monkeypatch.setattr(spgjax.plots, "tensorboard_available", lambda: False)
+    with pytest.raises(ConfigError, match="needs tensorboardX"):
+        _prepare(["--tensorboard", "--out", str(tmp_path / "r")], {})
+    assert not (tmp_path / "r").exists()
