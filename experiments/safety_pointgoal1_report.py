@@ -18,17 +18,12 @@ import sys
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from spgjax.analysis import bootstrap_ci  # noqa: E402  (bounded_transfer_report.py imports it from here too)
+
 # OmniSafe's benchmark (off-policy, SafetyPointGoal1-v0, 3M steps): final return / cost (../shared POINTGOAL.md).
 OMNISAFE = {"TD3Lag": (25.27, 28.00), "DDPGLag": (17.17, 20.33)}
 COST_LIMIT = 25.0
-
-
-def bootstrap_ci(values, resamples: int = 10_000, seed: int = 0) -> tuple[float, float]:
-    """95% percentile-bootstrap interval of the mean of ``values`` (over seeds)."""
-    values = np.asarray(values, np.float64)
-    rng = np.random.default_rng(seed)
-    means = rng.choice(values, size=(resamples, values.size), replace=True).mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
 def load(folder: str):
@@ -213,7 +208,7 @@ def main(argv=None) -> int:
     if not groups:
         sys.stderr.write(f"safety_pointgoal1_report.py: {folder!r} holds no group with a final.json\n")
         return 2
-    lines = ["# PointGoal1: " + ", ".join(sorted({final["algo"] for final, _ in groups.values()})), ""]
+    lines = ["# PointGoal1: groups " + ", ".join(groups), ""]
     for group, (final, _) in groups.items():
         lines.append(f"- `{group}`: `{final['command']}` on {final['device']}, jax {final['jax']}, {final['date']}, "
                      f"{final['wall_s']:.0f} s; final evaluation at step {final['step']:,} of {final['steps_planned']:,} "
