@@ -32,6 +32,8 @@ sys.path.insert(0, HERE)
 
 from presets import PRESETS  # noqa: E402
 
+from spgjax.cli import OneLineParser  # noqa: E402
+
 from spgjax.runner import checkpoint_steps, main as run_main  # noqa: E402
 
 CHAINS = ("safe", "baseline", "td3-lag")
@@ -111,7 +113,7 @@ def stages(args) -> list[tuple[str, list[str]]]:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser = OneLineParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", required=True, help="folder of the chain's run folders")
     parser.add_argument("--chains", nargs="+", choices=CHAINS, default=list(CHAINS))
     parser.add_argument("--cost-gammas", nargs="+", type=float, default=[0.4], metavar="G",

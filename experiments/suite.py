@@ -1,0 +1,224 @@
+#!/usr/bin/env python3
+"""A thesis section's grid as one command (SPEC section 3): every cell a run folder, resumable, skipped when done.
+
+    python experiments/suite.py SECTION [--out DIR] [--steps N] [--seeds N] [--envs E ...] [--set FLAG=VALUE ...]
+                                        [--dry-run]
+
+SECTION is one of the keys of SECTIONS below (7.1, 7.2, 7.3.1, 7.3.2, 7.3.3, 7.4.1, 7.4.2). Each cell is
+DIR/SECTION/<env>/<cell>, a plain run.py run of the section's preset with the cell's settings and the section's
+seeds vmapped into one program; 7.4.2 is the Bounded Transfer Learning chain (experiments/bounded_transfer.py)
+in DIR/7.4.2. A finished cell (summary.json and its final checkpoint) is skipped, a stopped one resumed from its
+latest checkpoint, so the same command continues a suite after a kill. Cells run one after another; before each
+the suite prints one line per cell: done / running / queued, its steps/s (median over its chunks so far, all
+seeds) and an ETA. ``--dry-run`` prints the cells, their settings and the replay memory each will allocate,
+and runs nothing. ``experiments/report.py DIR/SECTION`` turns a section into its tables and figures.
+
+The cells of a section that differ only in traced hyperparameters (sigma^2 start, gamma, learning rates) are
+still separate programs here: vmapping them into one program, as the seeds are, is not built yet.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+
+from presets import PRESETS  # noqa: E402
+
+from spgjax.cli import OneLineParser  # noqa: E402
+
+# Thesis Table 6.1: the MuJoCo tasks (hyperparameter tuning, 7.1) and the PyBullet tasks (7.2 on), as Brax's
+# robots of the same names. Brax has no Minitaur, the sixth PyBullet task of Tables 7.7 and 7.8.
+MUJOCO = ("halfcheetah", "hopper", "reacher", "ant", "inverted_double_pendulum", "swimmer")
+PYBULLET = ("halfcheetah", "hopper", "walker2d", "ant", "humanoid")
+
+SECTIONS: dict[str, dict] = {
+    "7.1": dict(what="SPG (DDPG networks): batch {64, 128, 256} x M {8, 12, 16} (Tables 7.1, 7.2; Fig. 7.1-7.6)",
+                envs=MUJOCO, cells={f"b{b}-m{m}": ("table7.2-spg", dict(batch_size=b, spg_samples=m))
+                                    for b in (64, 128, 256) for m in (8, 12, 16)}),
+    "7.2": dict(what="uniform vs prioritised replay for SPG (Tables 7.3, 7.4; Fig. 7.7-7.10)",
+                envs=("ant", "halfcheetah", "walker2d", "humanoid"),
+                cells={"spg-uniform": ("table7.3-per-spg", dict(per=False)),
+                       "spg-per": ("table7.3-per-spg", dict(per=True))}),
+    "7.3.1": dict(what="prioritised SPG, sigma^2 start {0.4, 0.6, 0.7, 0.8, 0.9} (Table 7.5; Fig. 7.11-7.16)",
+                  envs=PYBULLET, cells={f"sigma2-{s:g}": ("table7.5-per-spg", dict(sigma2_start=s))
+                                        for s in (0.4, 0.6, 0.7, 0.8, 0.9)}),
+    "7.3.2": dict(what="SPG+TD3 and SPGR+TD3 at gamma 0.95 and 0.99 (Table 7.6; Fig. 7.17-7.22)", envs=PYBULLET,
+                  cells={f"{algo}-g{g:g}": (f"table7.6-{algo}", dict(gamma=g))
+                         for algo in ("spg-td3", "spgr-td3") for g in (0.95, 0.99)}),
+    # PPO, the thesis' on-policy reference of Table 7.7, joins when it lands (issue 20).
+    "7.3.3": dict(what="final evaluation of DDPG, TD3, prioritised SPG (sigma^2 0.7) and SPGR+TD3 (gamma 0.95); "
+                       "DDPG vs SPG steps/s (Tables 7.7, 7.8)", envs=PYBULLET,
+                  cells={"ddpg": ("alg3-ddpg", {}), "td3": (None, dict(algo="td3")),
+                         "per-spg": ("table7.5-per-spg", {}), "spgr-td3": ("table7.6-spgr-td3", {})}),
+    "7.4.1": dict(what="DDPG with the Safety Layer at gamma {0.9, 0.95, 0.99}, and unguarded (Fig. 7.23, 7.24)",
+                  envs=("pointgoal1", "pointgoal2"),
+                  cells={f"ddpg{'-sl' if sl else ''}-g{g:g}": (None, dict(algo="ddpg", gamma=g, safety_layer=sl,
+                                                                          eval_every=10_000, steps=1_000_000))
+                         for sl in (True, False) for g in (0.9, 0.95, 0.99)}),
+    "7.4.2": dict(what="Safe-SPG through Bounded Transfer Learning, gamma_c {0.4, 0.55, 0.65}, beside Baseline-SPG "
+                       "and TD3-Lag (Fig. 7.25-7.27): experiments/bounded_transfer.py", envs=(), cells={}),
+}
+
+
+def _flags(settings: dict) -> list[str]:
+    flags = []
+    for name, value in settings.items():
+        flag = "--" + name.replace("_", "-")
+        if isinstance(value, bool):
+            flags.append(flag if value else "--no-" + name.replace("_", "-"))
+        elif isinstance(value, (tuple, list)):
+            flags += [flag, *map(str, value)]
+        else:
+            flags += [flag, str(value)]
+    return flags
+
+
+def _pairs(pairs: list[str]) -> list[str]:
+    flags = []
+    for pair in pairs:
+        name, eq, value = pair.partition("=")
+        flags += [f"--{name.lstrip('-')}"] + (value.split() if eq else [])
+    return flags
+
+
+def cells(args) -> list[tuple[str, str, list[str]]]:
+    """(label, folder, run.py argv) of every cell of the section, in the order they run."""
+    section = SECTIONS[args.section]
+    plan = []
+    for env in args.envs or section["envs"]:
+        for name, (preset, settings) in section["cells"].items():
+            argv = (["--preset", preset] if preset else []) + _flags(settings) + ["--env", env]
+            if args.steps:
+                argv += ["--steps", str(args.steps)]
+            argv += ["--seeds", str(args.seeds)] + _pairs(args.set)
+            plan.append((f"{env}/{name}", os.path.join(args.out, args.section, env, name), argv))
+    return plan
+
+
+def _progress(folder: str) -> tuple[str, int, int, float | None]:
+    """(state, steps done, steps planned, steps/s of all seeds) from a cell folder's files."""
+    from bounded_transfer import finished
+
+    try:
+        with open(os.path.join(folder, "config.json")) as f:
+            train = json.load(f)["train"]
+    except (OSError, ValueError, KeyError):
+        return "queued", 0, 0, None
+    done, fps = 0, []
+    try:
+        import csv
+
+        with open(os.path.join(folder, "metrics.csv"), newline="") as f:
+            for row in csv.DictReader(f):
+                done = max(done, int(row["step"]))
+                if row.get("fps"):
+                    fps.append(float(row["fps"]) * train["seeds"])
+    except (OSError, ValueError):
+        pass
+    rate = statistics.median(fps) if fps else None
+    return ("done" if finished(folder) else "stopped"), done, train["steps"], rate
+
+
+def status_lines(plan, running: str | None) -> list[str]:
+    lines = []
+    for label, folder, _ in plan:
+        state, done, planned, rate = _progress(folder)
+        if folder == running:
+            state = "running"
+        eta = "" if rate is None or state == "done" else f", ETA {(planned - done) / rate:,.0f} s"
+        speed = "" if rate is None else f", {rate:,.0f} steps/s"
+        steps = f" {done:,}/{planned:,} steps" if planned else ""
+        lines.append(f"  {state:<8} {label}{steps}{speed}{eta}")
+    return lines
+
+
+def dry_run(plan) -> int:
+    from spgjax.config import ConfigError, resolve
+    from spgjax.cli import build_parser, config_overrides
+    from spgjax.envs import make_env
+    from spgjax.runner import replay_bytes
+
+    parser = build_parser(PRESETS)
+    total, allocations, sizes = 0.0, [], {}
+    for label, folder, argv in plan:
+        args = parser.parse_args(argv + ["--out", folder])
+        try:
+            config, hparams = resolve(config_overrides(args), PRESETS.get(args.preset) if args.preset else None)
+        except ConfigError as err:
+            print(f"suite.py: error: cell {label}: {err}", file=sys.stderr)
+            return 2
+        if config.env not in sizes:
+            env = make_env(config.env, episode_length=config.episode_length)
+            sizes[config.env] = (env.obs_size, env.action_size, len(env.constraint_names))
+        mib = replay_bytes(config, *sizes[config.env]) / 2**20
+        total += mib
+        allocations.append(mib)
+        state = _progress(folder)[0]
+        print(f"{label}: {state}; {config.algo}, {config.steps:,} steps x {config.seeds} seed(s) x {config.num_envs} "
+              f"env(s), batch {config.batch_size}" + (f", M {config.spg_samples}" if "spg" in config.algo else "")
+              + f"; replay {mib:,.1f} MiB ({config.seeds} x {config.replay_capacity:,} transitions); "
+              f"python experiments/run.py {' '.join(argv)} --out {folder}")
+    print(f"{len(plan)} cell(s), one after another: {total:,.1f} MiB of replay in all, at most "
+          f"{max(allocations, default=0):,.1f} MiB at once")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = OneLineParser(description=__doc__.split("\n")[0])
+    parser.add_argument("section", choices=sorted(SECTIONS), help="; ".join(f"{k}: {v['what']}"
+                                                                           for k, v in SECTIONS.items()))
+    parser.add_argument("--out", default="results/suite", help="the suite's folder (default results/suite)")
+    parser.add_argument("--steps", type=int, default=None, help="every cell's run length (default: the presets')")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per cell, vmapped in one program (default 5)")
+    parser.add_argument("--envs", nargs="+", default=None, help="the envs (default: the section's)")
+    parser.add_argument("--set", nargs="*", default=[], metavar="FLAG=VALUE", help="a run.py flag for every cell")
+    parser.add_argument("--dry-run", action="store_true", help="list the cells and what each allocates; run nothing")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines from the runs themselves")
+    args = parser.parse_args(argv)
+    if args.steps is not None and args.steps < 1:
+        parser.error(f"--steps must be positive, got {args.steps}")
+    if args.seeds < 1:
+        parser.error(f"--seeds must be positive, got {args.seeds}")
+
+    def log(text: str) -> None:
+        print(f"suite.py: {text}", file=sys.stderr, flush=True)
+
+    if args.section == "7.4.2":
+        from bounded_transfer import main as chain_main
+
+        chain = ["--out", os.path.join(args.out, "7.4.2"), "--cost-gammas", "0.4", "0.55", "0.65",
+                 "--seeds", str(args.seeds)] + (["--steps"] + [str(args.steps)] * 3 if args.steps else [])
+        chain += (["--set", *args.set] if args.set else []) + (["--quiet"] if args.quiet else [])
+        if args.dry_run:
+            log(f"7.4.2 runs: python experiments/bounded_transfer.py {' '.join(chain)}")
+            return 0
+        return chain_main(chain)
+
+    plan = cells(args)
+    if args.dry_run:
+        return dry_run(plan)
+    from bounded_transfer import run_stage
+
+    extra = ["--quiet"] if args.quiet else []
+    for index, (label, folder, cell_argv) in enumerate(plan):
+        log(f"cell {index + 1}/{len(plan)}: {label}\n" + "\n".join(status_lines(plan, folder)))
+        t0 = time.perf_counter()
+        status = run_stage(folder, cell_argv + extra, log)
+        if status:
+            log(f"{label} ended with exit status {status}; the same command continues the suite")
+            return status
+        log(f"{label}: finished in {time.perf_counter() - t0:,.0f} s")
+    log(f"every cell of {args.section} in {os.path.join(args.out, args.section)} finished\n"
+        + "\n".join(status_lines(plan, None)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
