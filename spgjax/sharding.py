@@ -103,14 +103,22 @@ class SweepFunctions(NamedTuple):
 def sweep_functions(trainer, hparams, seeds: Sequence[int], mesh: Mesh | None, seed_axis: str) -> SweepFunctions:
     """``trainer``'s functions vmapped over ``seeds`` (one PRNG key each) and jitted, on one device
     (``mesh`` None) or with the seeds split across ``mesh`` (``shard_seeds``). ``seed_axis`` names the vmap
-    axis, as given to ``make_train``."""
+    axis, as given to ``make_train``. ``hparams``: one HParams for every member, or a sequence of one per
+    member (a grid of traced hyperparameters: member i trains with ``hparams[i]`` from the key of ``seeds[i]``)."""
     seed_array = np.asarray(seeds, dtype=np.uint32)
+    if not isinstance(hparams, (list, tuple)):
+        hparams = [hparams] * len(seed_array)
+    if len(hparams) != len(seed_array):
+        raise ValueError(f"{len(hparams)} hyperparameter sets for {len(seed_array)} members")
+    # Host arrays with the member axis first, an argument of init (not a constant in it), so that each device
+    # receives the block of its own members, as with the keys.
+    member_hparams = jax.tree.map(lambda *values: np.asarray(values, np.float32), *hparams)
 
     def make_keys():
         return jax.vmap(jax.random.key)(jnp.asarray(seed_array))
 
-    def init_all(keys):
-        return jax.vmap(trainer.init, in_axes=(0, None))(keys, hparams)
+    def init_all(keys, hp):
+        return jax.vmap(trainer.init)(keys, hp)
 
     final_eval = jax.vmap(trainer.final_eval)
     if mesh is None:
@@ -136,5 +144,6 @@ def sweep_functions(trainer, hparams, seeds: Sequence[int], mesh: Mesh | None, s
                                            in_shardings=seed_sharding(mesh), out_shardings=seed_sharding(mesh))
         return cache[env_steps]
 
-    return SweepFunctions(init=lambda: init_fn(keys_fn()), chunk=chunk_of(trainer.chunk_steps),
+    return SweepFunctions(init=lambda: init_fn(keys_fn(), put_seeds(member_hparams, mesh)),
+                          chunk=chunk_of(trainer.chunk_steps),
                           chunk_of=chunk_of, final_eval=jax.jit(final_eval))

@@ -164,3 +164,27 @@ def test_exploration_noise_follows_its_schedule():
     assert gap[210:250].mean() > 0.2
     assert gap[350:400].mean() < 0.3 * gap[210:250].mean()
     np.testing.assert_allclose(gap[400:], 0.0, atol=1e-5)  # after it: mu(s) exactly
+
+
+def test_sweep_of_per_member_hyperparameters_equals_each_member_alone():
+    """sharding.sweep_functions with one HParams per member (a grid of traced values in one program): member i
+    trains as a sweep of hparams[i] alone, from the key of seeds[i]."""
+    import dataclasses
+
+    from spgjax.sharding import sweep_functions
+
+    trainer, config, hparams = _setup(algo="ddpg", steps=400)
+    vtrainer = make_train(config, seed_axis="seed")
+    grid = [dataclasses.replace(hparams, gamma=0.9, actor_lr=1e-3), dataclasses.replace(hparams, gamma=0.5)]
+    sweep = sweep_functions(vtrainer, grid, [7, 7], None, "seed")
+    state = sweep.init()
+    assert np.allclose(np.asarray(state.hparams.gamma), [0.9, 0.5])
+    for _ in range(config.num_chunks):
+        state, _ = sweep.chunk(state)
+    for i, hp in enumerate(grid):
+        alone, _ = _run_single(trainer, config, hp, 7)
+        jax.tree.map(lambda v, a: np.testing.assert_allclose(v[i], a, rtol=1e-4, atol=1e-5),
+                     state.agent.critic_params, alone.agent.critic_params)
+    # The same key, other hyperparameters: the two members learn different critics.
+    assert not np.allclose(state.agent.critic_params["params"]["Dense_0"]["kernel"][0],
+                           state.agent.critic_params["params"]["Dense_0"]["kernel"][1])
