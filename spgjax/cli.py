@@ -103,6 +103,11 @@ def build_parser(presets: dict[str, dict[str, Any]] | None = None) -> OneLinePar
     run.add_argument("--resume", default=None, metavar="DIR",
                      help="Continue the run in DIR from its latest checkpoint, with its saved config.json.")
     run.add_argument("--quiet", action="store_true", help="No progress line.")
+    run.add_argument("--grid", action="append", default=None, metavar="FIELD=V1,V2,...",
+                     help="Train every combination of these traced hyperparameters' values (repeat the flag for "
+                          "several fields) in the one compiled program, each combination's seeds beside the others': "
+                          "--out gets a run folder per combination (named FIELD-VALUE_...) and keeps the shared "
+                          "checkpoints itself, so --resume continues them all. Example: --grid gamma=0.95,0.99.")
     run.add_argument("--no-curves", dest="curves", action="store_false",
                      help="Do not draw curves.png (test return, and cost where the env has one, against env steps) "
                           "at the end of the run.")

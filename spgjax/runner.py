@@ -35,6 +35,7 @@ import sys
 import threading
 import time
 import dataclasses
+import itertools
 from typing import Any, NamedTuple, NoReturn, Sequence
 
 from spgjax.cli import build_parser, config_overrides
@@ -226,6 +227,54 @@ class Plan(NamedTuple):
     distributed: tuple[str, int, int] | None
     notes: list[str]  # lines to print first (a shortened warm-up, changed hyperparameters)
     changed_hparams: dict[str, float]  # traced hyperparameters --resume changes (applied to the restored state)
+    grid: dict[str, list[float]] | None = None  # --grid: traced field -> values, every combination one cell
+
+
+class Cell(NamedTuple):
+    """One combination of a --grid run: its run folder's name under the grid folder ("" for a plain run, whose
+    one cell is the run folder itself) and its hyperparameters."""
+
+    name: str
+    hparams: HParams
+
+
+def parse_grid(items: Sequence[str]) -> dict[str, list[float]]:
+    """``["gamma=0.95,0.99", ...]`` -> {"gamma": [0.95, 0.99], ...}; only traced (HParams) fields, each once."""
+    grid: dict[str, list[float]] = {}
+    for item in items:
+        name, eq, values = item.partition("=")
+        field = name.strip().lstrip("-").replace("-", "_")
+        if not eq or not values:
+            raise ConfigError(f"--grid {item!r}: expected FIELD=V1,V2,... (e.g. --grid gamma=0.95,0.99)")
+        if field in TRAIN_FIELDS:
+            raise ConfigError(f"--grid {_flag(field)}: a static setting (each value is a program of its own); --grid "
+                              f"takes traced hyperparameters: {', '.join(_flag(f) for f in HPARAM_FIELDS)}")
+        if field not in HPARAM_FIELDS:
+            raise ConfigError(f"--grid {name!r}: unknown hyperparameter; valid: "
+                              f"{', '.join(_flag(f) for f in HPARAM_FIELDS)}")
+        if field in grid:
+            raise ConfigError(f"--grid {_flag(field)} is given twice; list its values once: {_flag(field)}=V1,V2")
+        try:
+            grid[field] = [float(v) for v in values.split(",")]
+        except ValueError:
+            raise ConfigError(f"--grid {item!r}: the values must be numbers") from None
+        if len(set(grid[field])) != len(grid[field]):
+            raise ConfigError(f"--grid {item!r}: a value is listed twice")
+    return grid
+
+
+def grid_cells(config: TrainConfig, hparams: HParams, grid: dict[str, list[float]] | None) -> list[Cell]:
+    """Every combination of ``grid``'s values over ``hparams``, in the grid's order, each checked as a run of its
+    own would be (``resolve``); no grid: the one cell of a plain run."""
+    if not grid:
+        return [Cell("", hparams)]
+    cells = []
+    for values in itertools.product(*grid.values()):
+        changes = dict(zip(grid, values))
+        cell_config, cell_hparams = resolve({**dataclasses.asdict(config), **dataclasses.asdict(hparams), **changes})
+        assert cell_config == config, "a traced hyperparameter changed a static setting"
+        cells.append(Cell("_".join(f"{_flag(k)}-{v:g}" for k, v in changes.items()), cell_hparams))
+    return cells
 
 
 def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> Plan:
@@ -252,6 +301,12 @@ def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> 
     if args.resume is not None:
         return _prepare_resume(args, overrides, distributed, notes)
     config, hparams = resolve(overrides, presets.get(args.preset) if args.preset else None, notes)
+    grid = parse_grid(args.grid) if args.grid else None
+    if grid:
+        grid_cells(config, hparams, grid)  # every combination valid, before anything is written
+        if config.init_from is not None:
+            raise ConfigError("--grid and --init-from do not go together: start each grid value from the source "
+                              "as a run of its own")
     if config.init_from is not None:
         from spgjax.transfer import check_source
 
@@ -270,7 +325,8 @@ def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> 
         # The same command on a folder stopped before its first checkpoint: start it again there.
         notes.append(f"{out} holds this run, stopped before its first checkpoint: starting it again")
         resuming = True
-    return Plan(config, hparams, out, resuming, args.quiet, _outputs(args), args.devices, distributed, notes, {})
+    return Plan(config, hparams, out, resuming, args.quiet, _outputs(args), args.devices, distributed, notes, {},
+                grid)
 
 
 def _outputs(args) -> dict[str, bool]:
@@ -306,6 +362,12 @@ def _prepare_resume(args, overrides: dict[str, Any], distributed, notes: list[st
         raise ConfigError(f"--steps {steps} is before the run's latest checkpoint ({done[-1]}); valid: at least "
                           f"{done[-1]}")
     hp_overrides = {k: v for k, v in overrides.items() if k in HPARAM_FIELDS}
+    grid = saved.get("grid")
+    if args.grid:
+        raise ConfigError("--resume keeps the run's --grid; drop --grid")
+    if grid and any(hp_overrides[k] != getattr(hparams, k) for k in hp_overrides):
+        raise ConfigError("--resume of a --grid run keeps its hyperparameters (each cell has its own); only --steps "
+                          "may change")
     # The saved schedule lengths (config.json holds them resolved) are kept: an extended run anneals as the run
     # it extends was set to, so its first part is the same whatever the new length.
     new_config, new_hparams = resolve({**dataclasses.asdict(config), **dataclasses.asdict(hparams), "steps": steps,
@@ -314,7 +376,7 @@ def _prepare_resume(args, overrides: dict[str, Any], distributed, notes: list[st
     if changed:
         notes.append("changed on resume: " + ", ".join(f"--{_flag(k)} {v:g}" for k, v in changed.items()))
     return Plan(new_config, new_hparams, out, True, args.quiet, _outputs(args), args.devices, distributed, notes,
-                changed)
+                changed, grid)
 
 
 def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] | None = None) -> int:
@@ -335,7 +397,7 @@ def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] |
     try:
         return train_and_log(plan.config, plan.hparams, plan.out, resuming=plan.resuming, quiet=plan.quiet,
                              devices=plan.devices, stop=stop, notes=plan.notes, changed_hparams=plan.changed_hparams,
-                             **plan.outputs)
+                             grid=plan.grid, **plan.outputs)
     except ConfigError as err:  # raised before anything is written (the device count)
         _fail(str(err))
 
@@ -343,10 +405,13 @@ def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] |
 def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: bool = False, quiet: bool = False,
                   devices: int | None = None, stop: StopRequest | None = None, notes: Sequence[str] = (),
                   changed_hparams: dict[str, float] | None = None, curves: bool = True,
-                  tensorboard: bool = False) -> int:
+                  tensorboard: bool = False, grid: dict[str, list[float]] | None = None) -> int:
     """Run (or resume) a sweep and write its folder. ``devices``: how many devices share the seeds
     (``sharding.seed_device_count``; None picks the largest that divides the seed count). ``curves``: draw
-    curves.png when the run ends (finished or diverged); ``tensorboard``: event files after every chunk. Returns
+    curves.png when the run ends (finished or diverged); ``tensorboard``: event files after every chunk.
+    ``grid``: traced field -> values; every combination is a cell, its seeds vmapped beside the other cells' in
+    the one program, with a run folder of its own under ``out`` (config.json, metrics.csv, summary.json, ...),
+    while ``out`` keeps the grid's config.json, the shared checkpoints and a summary.json of every cell. Returns
     the exit status: 0, EXIT_DIVERGED, or the stop signal's (``stop``)."""
     stop = stop or StopRequest()
     import jax
@@ -357,7 +422,12 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     from spgjax.training.offpolicy import check_seeds_in_step, make_train
     from spgjax.versions import drift_message
 
-    num_devices = seed_device_count(config.seeds, devices, len(jax.devices()))
+    cells = grid_cells(config, hparams, grid)
+    cell_dirs = [os.path.join(out, cell.name) if cell.name else out for cell in cells]
+    seeds = [config.seed + i for i in range(config.seeds)]
+    # The program's members: each cell's seeds, cell after cell (member c * seeds + i: cell c, seed i).
+    member_seeds = [seed for _ in cells for seed in seeds]
+    num_devices = seed_device_count(len(member_seeds), devices, len(jax.devices()))
     mesh = seed_mesh(num_devices) if num_devices > 1 else None
 
     def log(msg: str) -> None:
@@ -369,7 +439,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     drifted = drift_message()
     if drifted:  # before building the env: an untested mujoco fails inside brax's loader with a traceback
         log(f"spgjax: warning: {drifted}")
-    metrics_path = os.path.join(out, "metrics.csv")
+    metrics_paths = [os.path.join(d, "metrics.csv") for d in cell_dirs]
     config_path = os.path.join(out, "config.json")
     previous_steps = _read_config(out)[0].steps if resuming and os.path.exists(config_path) else None
     summary_path = os.path.join(out, "summary.json")
@@ -379,8 +449,8 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
             f"--steps N)")
         return 0
     trainer = make_train(config, seed_axis=SEED_AXIS)
-    seeds = [config.seed + i for i in range(config.seeds)]
-    sweep = sweep_functions(trainer, hparams, seeds, mesh, SEED_AXIS)
+    sweep = sweep_functions(trainer, [cell.hparams for cell in cells for _ in seeds] if grid else hparams,
+                            member_seeds, mesh, SEED_AXIS)
     transferred = None
     if config.init_from is not None and not checkpoint_steps(out):
         from spgjax.transfer import load_parts
@@ -390,16 +460,23 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     os.makedirs(out, exist_ok=True)
     # Before compiling: a folder stopped from here on can be resumed (README, "Running").
     if not resuming or changed_hparams or previous_steps != config.steps:
-        _write_json(config_path, {**to_dict(config, hparams), **_history(config_path, config, changed_hparams)})
+        _write_json(config_path, {**to_dict(config, hparams), **_history(config_path, config, changed_hparams),
+                                  **({"grid": grid, "cells": [cell.name for cell in cells]} if grid else {})})
+        for cell, cell_dir in zip(cells, cell_dirs):
+            if cell.name:  # a grid's cell: a run folder of its own, which --resume of the grid folder continues
+                os.makedirs(cell_dir, exist_ok=True)
+                _write_json(os.path.join(cell_dir, "config.json"), {**to_dict(config, cell.hparams),
+                                                                    "grid_run": os.pardir})
     stop.message = f"Continue with: python experiments/run.py --resume {out}"
 
     log(f"spgjax: {config.algo} on {config.env} ({trainer.env.obs_size} obs, {trainer.env.action_size} actions), "
-        f"{config.seeds} seed(s) x {config.num_envs} env(s), {config.steps} steps, jax {jax.__version__} on "
+        f"{config.seeds} seed(s) x {config.num_envs} env(s)" + (f" x {len(cells)} grid cells" if grid else "")
+        + f", {config.steps} steps, jax {jax.__version__} on "
         f"{jax.devices()[0].device_kind}" + (f" x {num_devices} (seeds sharded)" if mesh else ""))
     replay_mib = replay_bytes(config, trainer.env.obs_size, trainer.env.action_size,
-                              len(trainer.env.constraint_names)) / 2**20
+                              len(trainer.env.constraint_names)) / 2**20 * len(cells)
     log(f"spgjax: replay will allocate {replay_mib:.1f}"
-        f" MiB on {jax.devices()[0].platform} ({config.seeds} x {config.replay_capacity} transitions)")
+        f" MiB on {jax.devices()[0].platform} ({len(member_seeds)} x {config.replay_capacity} transitions)")
 
     checkpointer = Checkpointer(os.path.join(out, "checkpoints"))
     t_compile = time.perf_counter()
@@ -409,7 +486,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
 
         state = put_seeds(apply_parts(state, transferred, config.seeds), mesh)
         log(f"spgjax: started from {config.init_from}'s final checkpoint: {config.init_parts.replace(',', ', ')}")
-    rows: list[dict[str, Any]] = []
+    cell_rows: list[list[dict[str, Any]]] = [[] for _ in cells]
     step = checkpointer.latest_step() if resuming else None
     if step is not None:
         state = put_seeds(_restore(checkpointer, step, state, config, changed_hparams, trainer.agent), mesh)
@@ -419,16 +496,17 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
             _fail(f"--resume {out!r}: {err}")
         # Rows logged after the checkpoint came from chunks the restored state has not run: drop them, the
         # resumed run writes them again (identically).
-        if os.path.exists(metrics_path):
-            rows = [r for r in _read_rows(metrics_path) if int(r["step"]) <= step]
+        cell_rows = [[r for r in _read_rows(path) if int(r["step"]) <= step] if os.path.exists(path) else []
+                     for path in metrics_paths]
         log(f"spgjax: resumed from step {step}")
     columns = metric_columns(trainer.env.has_cost, trainer.metric_names())
-    _write_rows(metrics_path, rows, columns)
-    board = None
+    for path, rows in zip(metrics_paths, cell_rows):
+        _write_rows(path, rows, columns)
+    boards = []
     if tensorboard and _is_writer():
         from spgjax.plots import TensorBoardLog
 
-        board = TensorBoardLog(out, seeds, resumed_step=step)
+        boards = [TensorBoardLog(d, seeds, resumed_step=step) for d in cell_dirs]
     env_steps = int(gather(state.env_steps)[0])
     compiled = {}
     if env_steps < config.steps:
@@ -452,17 +530,23 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         dt = time.perf_counter() - t0
         env_steps = int(metrics.env_steps[0])
         fps = length / dt
-        new_rows = metric_rows(metrics, seeds, trainer.env.has_cost, fps)
-        rows.extend(new_rows)
-        _write_rows(metrics_path, rows, columns)
-        if board is not None:
-            board.write(new_rows)
-        diverged = divergence(metrics, seeds)
+        new_rows = metric_rows(metrics, member_seeds, trainer.env.has_cost, fps)
+        for c, (path, rows) in enumerate(zip(metrics_paths, cell_rows)):
+            rows.extend(new_rows[c * len(seeds):(c + 1) * len(seeds)])
+            _write_rows(path, rows, columns)
+            if boards:
+                boards[c].write(new_rows[c * len(seeds):(c + 1) * len(seeds)])
+        diverged = divergence(metrics, [f"{cell.name}, seed {seed}" if cell.name else f"seed {seed}"
+                                        for cell in cells for seed in seeds])
         if diverged:
-            where = (f"the last good checkpoint is step {last_saved}; continue from it with other hyperparameters, "
-                     f"e.g. python experiments/run.py --resume {out} --actor-lr {hparams.actor_lr / 10:g} "
-                     f"--critic-lr {hparams.critic_lr / 10:g}") if last_saved is not None else \
-                "no checkpoint was saved before it"
+            if grid:  # a grid's hyperparameters are the cells'; --resume cannot change them
+                where = "run the diverged cell on its own with smaller learning rates (--actor-lr, --critic-lr)"
+            elif last_saved is not None:
+                where = (f"the last good checkpoint is step {last_saved}; continue from it with other "
+                         f"hyperparameters, e.g. python experiments/run.py --resume {out} --actor-lr "
+                         f"{hparams.actor_lr / 10:g} --critic-lr {hparams.critic_lr / 10:g}")
+            else:
+                where = "no checkpoint was saved before it"
             sys.stderr.write(f"run.py: error: training diverged at step {env_steps}: {diverged}; {where}\n")
             status = EXIT_DIVERGED
             break
@@ -483,22 +567,28 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         log(f"step {env_steps:>9}/{config.steps}  {fps * config.seeds:>8.0f} steps/s  ETA {remaining:6.0f}s  "
             f"test return {float(np.mean(metrics.test_return)):9.2f}{cost_note}")
 
-    if board is not None:
+    for board in boards:
         board.close()
 
     def draw() -> None:  # after everything else is written: a figure is never in the way of a checkpoint
-        if curves and _is_writer() and rows:
-            from spgjax.plots import draw_curves
+        if not (curves and _is_writer() and cell_rows[0]):
+            return
+        from spgjax.plots import draw_curves
 
-            draw_curves({config.algo: rows}, os.path.join(out, "curves.png"), f"{config.algo} on {config.env}",
-                        hparams.cost_limit if trainer.env.has_cost else None)
+        limit = hparams.cost_limit if trainer.env.has_cost else None
+        for cell, cell_dir, rows in zip(cells, cell_dirs, cell_rows):
+            draw_curves({cell.name or config.algo: rows}, os.path.join(cell_dir, "curves.png"),
+                        f"{config.algo} on {config.env}" + (f", {cell.name}" if cell.name else ""), limit)
+        if grid:  # the grid folder: every cell's curve in one figure
+            draw_curves({cell.name: rows for cell, rows in zip(cells, cell_rows)}, os.path.join(out, "curves.png"),
+                        f"{config.algo} on {config.env}", limit)
 
     if status == 0:
         if checkpointer.latest_step() != config.steps:
             _in_worker(lambda: checkpointer.save(config.steps, state))
         checkpointer.close()
-        log(_write_summary(config, hparams, trainer, sweep, state, seeds, rows, out, gather, compile_s, t_start,
-                           num_devices))
+        log(_write_summaries(config, cells, cell_dirs, trainer, sweep, state, seeds, cell_rows, out, gather,
+                             compile_s, t_start, num_devices))
         draw()
         return 0
     checkpointer.close()
@@ -515,16 +605,16 @@ def _run_chunk(compiled_chunk, state, gather):
     return state, gather(metrics)
 
 
-def divergence(metrics, seeds: Sequence[int]) -> str | None:
-    """The first non-finite quantity of a chunk, as "seed S: NAME is VALUE", or None. A metric counts only where
-    the chunk computed it (actor_loss is nan by design in a chunk without actor updates, every update metric in
-    a chunk of warm-up)."""
-    for i, seed in enumerate(seeds):
+def divergence(metrics, members: Sequence[str]) -> str | None:
+    """The first non-finite quantity of a chunk, as "MEMBER: NAME is VALUE" (members named "seed S", or "CELL,
+    seed S" in a grid), or None. A metric counts only where the chunk computed it (actor_loss is nan by design
+    in a chunk without actor updates, every update metric in a chunk of warm-up)."""
+    for i, member in enumerate(members):
         if not metrics.finite[i]:
-            return f"seed {seed}: the agent's parameters or optimiser state are not finite"
+            return f"{member}: the agent's parameters or optimiser state are not finite"
         for name in sorted(metrics.nonfinite):
             if metrics.nonfinite[name][i]:
-                return f"seed {seed}: {name} is {float(metrics.agent[name][i])}"
+                return f"{member}: {name} is {float(metrics.agent[name][i])}"
     return None
 
 
@@ -570,11 +660,42 @@ def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hpa
     return state
 
 
-def _write_summary(config, hparams, trainer, sweep, state, seeds, rows, out, gather, compile_s, t_start, num_devices):
+def _write_summaries(config, cells, cell_dirs, trainer, sweep, state, seeds, cell_rows, out, gather, compile_s,
+                     t_start, num_devices) -> str:
+    """The final evaluation of every member, written as each cell's summary.json and timing.json (and, for a
+    grid, the grid folder's summary.json of every cell's figures across seeds); returns the closing log line."""
     import jax
-    import numpy as np
 
     result = gather(_in_worker(lambda: jax.block_until_ready(sweep.final_eval(state))))
+    timing = {"compile_s": compile_s, "train_s": time.perf_counter() - t_start,
+              "device": jax.devices()[0].device_kind, "devices": num_devices, "processes": jax.process_count(),
+              "jax": jax.__version__}
+    summaries = {}
+    for c, (cell, cell_dir, rows) in enumerate(zip(cells, cell_dirs, cell_rows)):
+        members = slice(c * len(seeds), (c + 1) * len(seeds))
+        summaries[cell.name] = _write_summary(config, cell.hparams, trainer, jax.tree.map(lambda x: x[members], result),
+                                              seeds, rows, cell_dir)
+        _write_json(os.path.join(cell_dir, "timing.json"), timing)
+    if len(cells) > 1:
+        grid_summary, _ = strict_json({"algo": config.algo, "env": config.env, "steps": config.steps,
+                                       "cells": {name: s["final_eval"]["across_seeds"] for name, s in summaries.items()}})
+        _write_json(os.path.join(out, "summary.json"), grid_summary)
+        _write_json(os.path.join(out, "timing.json"), timing)
+    lines = []
+    for name, summary in summaries.items():
+        across = summary["final_eval"]["across_seeds"]
+        cost = across.get("cost_mean")
+        cost_note = f", episode cost {cost:.1f}" if cost is not None else ""
+        lines.append(f"mean {_fmt(across['mean'] if across['mean'] is not None else float('nan'))}{cost_note}"
+                     + (f" ({name})" if name else ""))
+    return (f"spgjax: final evaluation ({config.final_eval_episodes} x {config.episode_length} steps): "
+            f"{'; '.join(lines)} across {config.seeds} seed(s); written to {out}")
+
+
+def _write_summary(config, hparams, trainer, result, seeds, rows, out) -> dict[str, Any]:
+    """One cell's summary.json from its members' final evaluation (``result``, host arrays, seed axis first)."""
+    import numpy as np
+
     per_seed = [{"seed": seed, "mean": float(result.mean[i]), "max": float(result.max[i]),
                  "std": float(result.std[i]), "returns": [float(r) for r in result.returns[i]]}
                 for i, seed in enumerate(seeds)]
@@ -604,13 +725,4 @@ def _write_summary(config, hparams, trainer, sweep, state, seeds, rows, out, gat
     if non_finite:
         summary["non_finite"] = non_finite  # written as null above
     _write_json(os.path.join(out, "summary.json"), summary)
-    _write_json(os.path.join(out, "timing.json"),
-                {"compile_s": compile_s, "train_s": time.perf_counter() - t_start,
-                 "device": jax.devices()[0].device_kind, "devices": num_devices, "processes": jax.process_count(),
-                 "jax": jax.__version__})
-    across = summary["final_eval"]["across_seeds"]
-    cost = across.get("cost_mean")
-    cost_note = f", episode cost {cost:.1f}" if cost is not None else ""
-    return (f"spgjax: final evaluation ({config.final_eval_episodes} x {config.episode_length} steps): mean "
-            f"{_fmt(across['mean'] if across['mean'] is not None else float('nan'))}{cost_note} across "
-            f"{config.seeds} seed(s); written to {out}")
+    return summary

@@ -63,6 +63,11 @@ def kill_at_checkpoint(args, out, step, env=None):
     (["--algo", "safe-spg", "--env", "pointgoal1", "--kappa-end", "0.95"], "--kappa-end"),
     (["--pointgoal-full-obs"], "PointGoal tasks only"),
     (["--algo", "ddpg", "--env", "pointgoal1", "--safety-layer", "--safety-hidden", "0"], "--safety-hidden"),
+    (["--grid", "batch-size=32,64"], "a static setting"),
+    (["--grid", "gama=0.9,0.99"], "gama"),
+    (["--grid", "gamma=0.9,high"], "must be numbers"),
+    (["--grid", "gamma=0.9,1.5"], "gamma"),
+    (["--grid", "gamma=0.9", "--grid", "gamma=0.5"], "given twice"),
 ])
 def test_bad_input_one_line_exit_2(args, needle, tmp_path):
     out = tmp_path / "out"
@@ -196,3 +201,41 @@ def test_bool_flags_turn_on_and_off():
     off = config_overrides(parser.parse_args(["--no-search-unroll", "--per"]))
     assert off["search_unroll"] is False and off["per"] is True
     assert resolve(off)[0].search_unroll is False
+
+
+def test_grid_cells_are_runs_of_their_own_and_resume_together(tmp_path):
+    """--grid: each combination of traced values is a run folder under --out, trained in the one program beside
+    the others; it equals a plain run of its hyperparameters (up to float32 rounding of the larger vmapped
+    program), and the grid killed at a checkpoint and resumed gives what it gives uninterrupted."""
+    args = TINY + ["--algo", "td3", "--steps", "600", "--seeds", "2", "--checkpoint-every", "200",
+                   "--grid", "gamma=0.9,0.5", "--grid", "actor-lr=0.001"]
+    whole = run(args + ["--out", str(tmp_path / "whole")])
+    assert whole.returncode == 0, whole.stderr
+    cells = ["gamma-0.9_actor-lr-0.001", "gamma-0.5_actor-lr-0.001"]
+    assert json.loads((tmp_path / "whole" / "config.json").read_text())["cells"] == cells
+    summary = json.loads((tmp_path / "whole" / "summary.json").read_text())
+    assert list(summary["cells"]) == cells
+    plain = run(TINY + ["--algo", "td3", "--steps", "600", "--seeds", "2", "--gamma", "0.5", "--actor-lr", "0.001",
+                        "--out", str(tmp_path / "plain")])
+    assert plain.returncode == 0, plain.stderr
+    cell = tmp_path / "whole" / cells[1]
+    config = json.loads((cell / "config.json").read_text())
+    assert config["hparams"]["gamma"] == 0.5 and config["grid_run"] == ".."
+    plain_train = json.loads((tmp_path / "plain" / "config.json").read_text())["train"]
+    assert {**config["train"], "checkpoint_every": None} == plain_train
+    grid_rows, plain_rows = _table(cell / "metrics.csv"), _table(tmp_path / "plain" / "metrics.csv")
+    assert [(r["step"], r["seed"]) for r in grid_rows] == [(r["step"], r["seed"]) for r in plain_rows]
+    for g, p in zip(grid_rows, plain_rows):
+        assert abs(float(g["critic_loss"]) - float(p["critic_loss"])) <= 1e-3 * abs(float(p["critic_loss"])) + 1e-5
+    for g, p in zip(*(json.loads((d / "summary.json").read_text())["final_eval"]["per_seed"]
+                      for d in (cell, tmp_path / "plain"))):
+        assert abs(g["mean"] - p["mean"]) <= 1e-3 * abs(p["mean"]) + 1e-3
+    out = tmp_path / "killed"
+    kill_at_checkpoint(args + ["--out", str(out)], out, 200)
+    refused = run(["--resume", str(out), "--gamma", "0.7"])
+    assert refused.returncode == 2 and "keeps its hyperparameters" in refused.stderr
+    resumed = run(["--resume", str(out), "--quiet"])
+    assert resumed.returncode == 0, resumed.stderr
+    for name in cells:
+        assert _table(out / name / "metrics.csv") == _table(tmp_path / "whole" / name / "metrics.csv")
+        assert (out / name / "summary.json").read_text() == (tmp_path / "whole" / name / "summary.json").read_text()
