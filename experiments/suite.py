@@ -1,25 +1,30 @@
 #!/usr/bin/env python3
-"""A thesis section's grid as one command (SPEC section 3): every cell a run folder, resumable, skipped when done.
+"""A thesis section's grid as one command (SPEC section 3): its programs run one after another, each resumable and
+skipped when done.
 
     python experiments/suite.py SECTION [--out DIR] [--steps N] [--seeds N] [--envs E ...] [--set FLAG=VALUE ...]
                                         [--dry-run]
 
-SECTION is one of the keys of SECTIONS below (7.1, 7.2, 7.3.1, 7.3.2, 7.3.3, 7.4.1, 7.4.2). Each cell is
-DIR/SECTION/<env>/<cell>, a plain run.py run of the section's preset with the cell's settings and the section's
-seeds vmapped into one program; 7.4.2 is the Bounded Transfer Learning chain (experiments/bounded_transfer.py)
-in DIR/7.4.2. A finished cell (summary.json and its final checkpoint) is skipped, a stopped one resumed from its
-latest checkpoint, so the same command continues a suite after a kill. Cells run one after another; before each
-the suite prints one line per cell: done / running / queued, its steps/s (median over its chunks so far, all
-seeds) and an ETA. ``--dry-run`` prints the cells, their settings and the replay memory each will allocate,
-and runs nothing. ``experiments/report.py DIR/SECTION`` turns a section into its tables and figures.
+SECTION is one of the keys of SECTIONS below (7.1, 7.2, 7.3.1, 7.3.2, 7.3.3, 7.4.1, 7.4.2). A section is a set of
+programs per env, DIR/SECTION/<env>/<program>: each a run.py run of the section's preset with the program's
+static settings (algorithm, batch, M, replay, Safety Layer) and the section's seeds vmapped. Where a section's
+cells differ only in traced hyperparameters (sigma^2 start, gamma), they are one program: run.py --grid trains
+every value's seeds in the same compiled program, and each value is a run folder of its own under the
+program's folder (for example DIR/7.3.1/hopper/per-spg/sigma2-start-0.7). 7.4.2 is the Bounded Transfer
+Learning chain (experiments/bounded_transfer.py) in DIR/7.4.2.
 
-The cells of a section that differ only in traced hyperparameters (sigma^2 start, gamma, learning rates) are
-still separate programs here: vmapping them into one program, as the seeds are, is not built yet.
+A finished program (summary.json and its final checkpoint) is skipped and a stopped one resumed from its latest
+checkpoint, so the same command continues a suite after a kill. Before each program the suite prints one line
+per program: done / stopped / running / queued, steps done, steps/s (median over chunks, every member of the
+program) and an ETA; the runs' own progress lines follow. ``--dry-run`` prints the programs, their settings and
+the replay memory each allocates, and runs nothing. ``experiments/report.py DIR/SECTION`` makes the section's
+tables and figures.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import statistics
 import sys
@@ -38,32 +43,34 @@ from spgjax.cli import OneLineParser  # noqa: E402
 MUJOCO = ("halfcheetah", "hopper", "reacher", "ant", "inverted_double_pendulum", "swimmer")
 PYBULLET = ("halfcheetah", "hopper", "walker2d", "ant", "humanoid")
 
+# Each section: its envs and its programs, name -> (preset, static settings, grid). A program is one compiled run
+# with its seeds vmapped; a grid (traced field -> values) puts every value's seeds into that same program, each
+# value a run folder of its own under the program's (run.py --grid).
 SECTIONS: dict[str, dict] = {
     "7.1": dict(what="SPG (DDPG networks): batch {64, 128, 256} x M {8, 12, 16} (Tables 7.1, 7.2; Fig. 7.1-7.6)",
-                envs=MUJOCO, cells={f"b{b}-m{m}": ("table7.2-spg", dict(batch_size=b, spg_samples=m))
-                                    for b in (64, 128, 256) for m in (8, 12, 16)}),
+                envs=MUJOCO, programs={f"b{b}-m{m}": ("table7.2-spg", dict(batch_size=b, spg_samples=m), None)
+                                       for b in (64, 128, 256) for m in (8, 12, 16)}),
     "7.2": dict(what="uniform vs prioritised replay for SPG (Tables 7.3, 7.4; Fig. 7.7-7.10)",
                 envs=("ant", "halfcheetah", "walker2d", "humanoid"),
-                cells={"spg-uniform": ("table7.3-per-spg", dict(per=False)),
-                       "spg-per": ("table7.3-per-spg", dict(per=True))}),
+                programs={"spg-uniform": ("table7.3-per-spg", dict(per=False), None),
+                          "spg-per": ("table7.3-per-spg", dict(per=True), None)}),
     "7.3.1": dict(what="prioritised SPG, sigma^2 start {0.4, 0.6, 0.7, 0.8, 0.9} (Table 7.5; Fig. 7.11-7.16)",
-                  envs=PYBULLET, cells={f"sigma2-{s:g}": ("table7.5-per-spg", dict(sigma2_start=s))
-                                        for s in (0.4, 0.6, 0.7, 0.8, 0.9)}),
+                  envs=PYBULLET,
+                  programs={"per-spg": ("table7.5-per-spg", {}, dict(sigma2_start=[0.4, 0.6, 0.7, 0.8, 0.9]))}),
     "7.3.2": dict(what="SPG+TD3 and SPGR+TD3 at gamma 0.95 and 0.99 (Table 7.6; Fig. 7.17-7.22)", envs=PYBULLET,
-                  cells={f"{algo}-g{g:g}": (f"table7.6-{algo}", dict(gamma=g))
-                         for algo in ("spg-td3", "spgr-td3") for g in (0.95, 0.99)}),
+                  programs={algo: (f"table7.6-{algo}", {}, dict(gamma=[0.95, 0.99])) for algo in ("spg-td3", "spgr-td3")}),
     # PPO, the thesis' on-policy reference of Table 7.7, joins when it lands (issue 20).
     "7.3.3": dict(what="final evaluation of DDPG, TD3, prioritised SPG (sigma^2 0.7) and SPGR+TD3 (gamma 0.95); "
                        "DDPG vs SPG steps/s (Tables 7.7, 7.8)", envs=PYBULLET,
-                  cells={"ddpg": ("alg3-ddpg", {}), "td3": (None, dict(algo="td3")),
-                         "per-spg": ("table7.5-per-spg", {}), "spgr-td3": ("table7.6-spgr-td3", {})}),
+                  programs={"ddpg": ("alg3-ddpg", {}, None), "td3": (None, dict(algo="td3"), None),
+                            "per-spg": ("table7.5-per-spg", {}, None), "spgr-td3": ("table7.6-spgr-td3", {}, None)}),
     "7.4.1": dict(what="DDPG with the Safety Layer at gamma {0.9, 0.95, 0.99}, and unguarded (Fig. 7.23, 7.24)",
                   envs=("pointgoal1", "pointgoal2"),
-                  cells={f"ddpg{'-sl' if sl else ''}-g{g:g}": (None, dict(algo="ddpg", gamma=g, safety_layer=sl,
-                                                                          eval_every=10_000, steps=1_000_000))
-                         for sl in (True, False) for g in (0.9, 0.95, 0.99)}),
+                  programs={f"ddpg{'-sl' if sl else ''}": (None, dict(algo="ddpg", safety_layer=sl, eval_every=10_000,
+                                                                      steps=1_000_000), dict(gamma=[0.9, 0.95, 0.99]))
+                            for sl in (True, False)}),
     "7.4.2": dict(what="Safe-SPG through Bounded Transfer Learning, gamma_c {0.4, 0.55, 0.65}, beside Baseline-SPG "
-                       "and TD3-Lag (Fig. 7.25-7.27): experiments/bounded_transfer.py", envs=(), cells={}),
+                       "and TD3-Lag (Fig. 7.25-7.27): experiments/bounded_transfer.py", envs=(), programs={}),
 }
 
 
@@ -88,13 +95,15 @@ def _pairs(pairs: list[str]) -> list[str]:
     return flags
 
 
-def cells(args) -> list[tuple[str, str, list[str]]]:
-    """(label, folder, run.py argv) of every cell of the section, in the order they run."""
+def programs(args) -> list[tuple[str, str, list[str]]]:
+    """(label, folder, run.py argv) of every program of the section, in the order they run."""
     section = SECTIONS[args.section]
     plan = []
     for env in args.envs or section["envs"]:
-        for name, (preset, settings) in section["cells"].items():
+        for name, (preset, settings, grid) in section["programs"].items():
             argv = (["--preset", preset] if preset else []) + _flags(settings) + ["--env", env]
+            for field, values in (grid or {}).items():
+                argv += ["--grid", f"{field.replace('_', '-')}={','.join(f'{v:g}' for v in values)}"]
             if args.steps:
                 argv += ["--steps", str(args.steps)]
             argv += ["--seeds", str(args.seeds)] + _pairs(args.set)
@@ -103,7 +112,7 @@ def cells(args) -> list[tuple[str, str, list[str]]]:
 
 
 def _progress(folder: str) -> tuple[str, int, int, float | None]:
-    """(state, steps done, steps planned, steps/s of all seeds) from a cell folder's files."""
+    """(state, steps done, steps planned, steps/s of all its members) from a program folder's files."""
     from bounded_transfer import finished
 
     try:
@@ -111,15 +120,21 @@ def _progress(folder: str) -> tuple[str, int, int, float | None]:
             train = json.load(f)["train"]
     except (OSError, ValueError, KeyError):
         return "queued", 0, 0, None
+    with open(os.path.join(folder, "config.json")) as f:
+        cells = json.load(f).get("cells")
+    # A grid's rows are in its cells' folders; every cell runs in the one program, so the first one's steps and
+    # steps/s are the program's (its steps/s counts one cell's seeds: the program's is that times the cells).
+    metrics = os.path.join(folder, cells[0], "metrics.csv") if cells else os.path.join(folder, "metrics.csv")
+    members = train["seeds"] * (len(cells) if cells else 1)
     done, fps = 0, []
     try:
         import csv
 
-        with open(os.path.join(folder, "metrics.csv"), newline="") as f:
+        with open(metrics, newline="") as f:
             for row in csv.DictReader(f):
                 done = max(done, int(row["step"]))
                 if row.get("fps"):
-                    fps.append(float(row["fps"]) * train["seeds"])
+                    fps.append(float(row["fps"]) * members)
     except (OSError, ValueError):
         pass
     rate = statistics.median(fps) if fps else None
@@ -143,7 +158,7 @@ def dry_run(plan) -> int:
     from spgjax.config import ConfigError, resolve
     from spgjax.cli import build_parser, config_overrides
     from spgjax.envs import make_env
-    from spgjax.runner import replay_bytes
+    from spgjax.runner import parse_grid, replay_bytes
 
     parser = build_parser(PRESETS)
     total, allocations, sizes = 0.0, [], {}
@@ -152,20 +167,24 @@ def dry_run(plan) -> int:
         try:
             config, hparams = resolve(config_overrides(args), PRESETS.get(args.preset) if args.preset else None)
         except ConfigError as err:
-            print(f"suite.py: error: cell {label}: {err}", file=sys.stderr)
+            print(f"suite.py: error: {label}: {err}", file=sys.stderr)
             return 2
+        grid = parse_grid(args.grid) if args.grid else {}
+        cells = math.prod(len(values) for values in grid.values())
         if config.env not in sizes:
             env = make_env(config.env, episode_length=config.episode_length)
             sizes[config.env] = (env.obs_size, env.action_size, len(env.constraint_names))
-        mib = replay_bytes(config, *sizes[config.env]) / 2**20
+        mib = replay_bytes(config, *sizes[config.env]) / 2**20 * cells
         total += mib
         allocations.append(mib)
         state = _progress(folder)[0]
-        print(f"{label}: {state}; {config.algo}, {config.steps:,} steps x {config.seeds} seed(s) x {config.num_envs} "
-              f"env(s), batch {config.batch_size}" + (f", M {config.spg_samples}" if "spg" in config.algo else "")
-              + f"; replay {mib:,.1f} MiB ({config.seeds} x {config.replay_capacity:,} transitions); "
+        grid_text = "".join(f" x {field} {{{', '.join(f'{v:g}' for v in values)}}}" for field, values in grid.items())
+        print(f"{label}: {state}; {config.algo}, {config.steps:,} steps x {config.seeds} seed(s){grid_text} x "
+              f"{config.num_envs} env(s), batch {config.batch_size}"
+              + (f", M {config.spg_samples}" if "spg" in config.algo else "")
+              + f"; replay {mib:,.1f} MiB ({config.seeds * cells} x {config.replay_capacity:,} transitions); "
               f"python experiments/run.py {' '.join(argv)} --out {folder}")
-    print(f"{len(plan)} cell(s), one after another: {total:,.1f} MiB of replay in all, at most "
+    print(f"{len(plan)} program(s), one after another: {total:,.1f} MiB of replay in all, at most "
           f"{max(allocations, default=0):,.1f} MiB at once")
     return 0
 
@@ -175,11 +194,11 @@ def main(argv=None) -> int:
     parser.add_argument("section", choices=sorted(SECTIONS), help="; ".join(f"{k}: {v['what']}"
                                                                            for k, v in SECTIONS.items()))
     parser.add_argument("--out", default="results/suite", help="the suite's folder (default results/suite)")
-    parser.add_argument("--steps", type=int, default=None, help="every cell's run length (default: the presets')")
-    parser.add_argument("--seeds", type=int, default=5, help="seeds per cell, vmapped in one program (default 5)")
+    parser.add_argument("--steps", type=int, default=None, help="every program's run length (default: the presets')")
+    parser.add_argument("--seeds", type=int, default=5, help="seeds of every cell, vmapped in its program (default 5)")
     parser.add_argument("--envs", nargs="+", default=None, help="the envs (default: the section's)")
-    parser.add_argument("--set", nargs="*", default=[], metavar="FLAG=VALUE", help="a run.py flag for every cell")
-    parser.add_argument("--dry-run", action="store_true", help="list the cells and what each allocates; run nothing")
+    parser.add_argument("--set", nargs="*", default=[], metavar="FLAG=VALUE", help="a run.py flag for every program")
+    parser.add_argument("--dry-run", action="store_true", help="list the programs and what each allocates; run nothing")
     parser.add_argument("--quiet", action="store_true", help="no progress lines from the runs themselves")
     args = parser.parse_args(argv)
     if args.steps is not None and args.steps < 1:
@@ -201,21 +220,21 @@ def main(argv=None) -> int:
             return 0
         return chain_main(chain)
 
-    plan = cells(args)
+    plan = programs(args)
     if args.dry_run:
         return dry_run(plan)
     from bounded_transfer import run_stage
 
     extra = ["--quiet"] if args.quiet else []
-    for index, (label, folder, cell_argv) in enumerate(plan):
-        log(f"cell {index + 1}/{len(plan)}: {label}\n" + "\n".join(status_lines(plan, folder)))
+    for index, (label, folder, program_argv) in enumerate(plan):
+        log(f"program {index + 1}/{len(plan)}: {label}\n" + "\n".join(status_lines(plan, folder)))
         t0 = time.perf_counter()
-        status = run_stage(folder, cell_argv + extra, log)
+        status = run_stage(folder, program_argv + extra, log)
         if status:
             log(f"{label} ended with exit status {status}; the same command continues the suite")
             return status
         log(f"{label}: finished in {time.perf_counter() - t0:,.0f} s")
-    log(f"every cell of {args.section} in {os.path.join(args.out, args.section)} finished\n"
+    log(f"every program of {args.section} in {os.path.join(args.out, args.section)} finished\n"
         + "\n".join(status_lines(plan, None)))
     return 0
 

@@ -676,7 +676,7 @@ def _write_summaries(config, cells, cell_dirs, trainer, sweep, state, seeds, cel
         summaries[cell.name] = _write_summary(config, cell.hparams, trainer, jax.tree.map(lambda x: x[members], result),
                                               seeds, rows, cell_dir)
         _write_json(os.path.join(cell_dir, "timing.json"), timing)
-    if len(cells) > 1:
+    if cells[0].name:  # a grid (even of one combination): its folder's own summary, which marks it finished
         grid_summary, _ = strict_json({"algo": config.algo, "env": config.env, "steps": config.steps,
                                        "cells": {name: s["final_eval"]["across_seeds"] for name, s in summaries.items()}})
         _write_json(os.path.join(out, "summary.json"), grid_summary)

@@ -1,10 +1,13 @@
-"""experiments/suite.py: a two-cell section at a tiny length runs, resumes after a kill, is skipped when finished,
-and its dry run lists the cells and their memory without running anything."""
+"""experiments/suite.py: a two-program section (each program a two-cell --grid) at a tiny length runs, resumes
+after a kill, is skipped when finished, and its dry run lists the programs and their memory without running
+anything."""
 
 import json
 import os
 import subprocess
 import sys
+
+import pytest
 
 from helpers import child_env
 from test_cli import ROOT
@@ -15,29 +18,35 @@ TINY_SET = ["eval-every=200", "checkpoint-every=200", "warmup-steps=200", "batch
             "critic-hidden=32 32", "episode-length=100", "final-eval-episodes=1", "spg-samples=4", "no-curves"]
 
 
-def test_two_cell_suite_runs_resumes_and_skips(tmp_path):
-    # Section 7.2 has two cells per env (uniform and prioritised replay); inverted_pendulum compiles fast.
-    args = ["7.2", "--out", str(tmp_path), "--envs", "inverted_pendulum", "--steps", "600", "--seeds", "1",
+def test_two_program_suite_runs_resumes_and_skips(tmp_path):
+    # Section 7.3.2: two programs per env (SPG+TD3, SPGR+TD3), each a --grid of gamma 0.95 and 0.99 whose cells
+    # are run folders of their own; inverted_pendulum compiles fast.
+    args = ["7.3.2", "--out", str(tmp_path), "--envs", "inverted_pendulum", "--steps", "600", "--seeds", "1",
             "--quiet", "--set", *TINY_SET]
-    cells = [tmp_path / "7.2" / "inverted_pendulum" / name for name in ("spg-uniform", "spg-per")]
+    programs = [tmp_path / "7.3.2" / "inverted_pendulum" / name for name in ("spg-td3", "spgr-td3")]
     dry = subprocess.run(SUITE + args + ["--dry-run"], cwd=ROOT, env=child_env(), capture_output=True, text=True)
     assert dry.returncode == 0, dry.stderr
-    assert "inverted_pendulum/spg-uniform: queued" in dry.stdout and "inverted_pendulum/spg-per: queued" in dry.stdout
-    assert "2 cell(s)" in dry.stdout and not (tmp_path / "7.2").exists()
+    assert "inverted_pendulum/spg-td3: queued; spg-td3, 600 steps x 1 seed(s) x gamma {0.95, 0.99}" in dry.stdout
+    assert "2 program(s)" in dry.stdout and not (tmp_path / "7.3.2").exists()
 
     proc = subprocess.Popen(SUITE + args, cwd=ROOT, env=child_env(), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
-    _kill_when(proc, cells[1] / "checkpoints" / "200")  # the first cell done, the second one mid-run
-    assert (cells[0] / "summary.json").exists() and not (cells[1] / "summary.json").exists()
+    _kill_when(proc, programs[1] / "checkpoints" / "200")  # the first program done, the second one mid-run
+    assert (programs[0] / "summary.json").exists() and not (programs[1] / "summary.json").exists()
     result = subprocess.run(SUITE + args, cwd=ROOT, env=child_env(), capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
-    assert "spg-uniform: finished, skipped" in result.stderr
-    assert "spg-per: resuming from its latest checkpoint" in result.stderr
-    assert "done     inverted_pendulum/spg-per 600/600 steps" in result.stderr  # the closing status lines
-    for cell, per in zip(cells, (False, True)):
-        config = json.loads((cell / "config.json").read_text())["train"]
-        assert config["per"] is per and config["steps"] == 600 and config["env"] == "inverted_pendulum"
-        assert [int(r.split(",")[0]) for r in (cell / "metrics.csv").read_text().splitlines()[1:]] == [200, 400, 600]
+    assert "spg-td3: finished, skipped" in result.stderr
+    assert "spgr-td3: resuming from its latest checkpoint" in result.stderr
+    assert "done     inverted_pendulum/spgr-td3 600/600 steps" in result.stderr  # the closing status lines
+    for program, algo in zip(programs, ("spg-td3", "spgr-td3")):
+        for gamma in (0.95, 0.99):
+            cell = program / f"gamma-{gamma:g}"
+            config = json.loads((cell / "config.json").read_text())
+            assert config["train"]["algo"] == algo and config["hparams"]["gamma"] == pytest.approx(gamma)
+            assert config["train"]["steps"] == 600 and config["train"]["env"] == "inverted_pendulum"
+            rows = (cell / "metrics.csv").read_text().splitlines()[1:]
+            assert [int(r.split(",")[0]) for r in rows] == [200, 400, 600]
+            assert (cell / "summary.json").exists()
     again = subprocess.run(SUITE + args, cwd=ROOT, env=child_env(), capture_output=True, text=True)
     assert again.returncode == 0 and again.stderr.count("finished, skipped") == 2, again.stderr
 
