@@ -39,7 +39,7 @@ from spgjax.runner import checkpoint_steps, main as run_main  # noqa: E402
 CHAINS = ("safe", "baseline", "td3-lag")
 
 
-def _flags(pairs: list[str]) -> list[str]:
+def pairs_to_flags(pairs: list[str]) -> list[str]:
     """``["eval-every=10000", "no-search-unroll"]`` -> run.py flags."""
     flags = []
     for pair in pairs:
@@ -74,7 +74,7 @@ def run_stage(folder: str, argv: list[str], log) -> int:
 
 def stages(args) -> list[tuple[str, list[str]]]:
     """(folder, run.py argv) of every stage, in the order they run."""
-    common = _flags(args.set) + ["--seeds", str(args.seeds)]
+    common = pairs_to_flags(args.set) + ["--seeds", str(args.seeds)]
     if args.num_envs:
         common += ["--num-envs", str(args.num_envs)]
     if args.quiet:
@@ -85,7 +85,7 @@ def stages(args) -> list[tuple[str, list[str]]]:
         if stage not in ("0", "1", "2") or not pair:
             raise SystemExit(f"bounded_transfer.py: error: --stage-set {item!r}: expected STAGE:FLAG=VALUE with STAGE "
                              "0, 1 or 2")
-        per_stage[int(stage)] += _flags([pair])
+        per_stage[int(stage)] += pairs_to_flags([pair])
 
     def argv(preset: str, stage: int, *extra: str) -> list[str]:
         env = ["--env", args.envs[stage]]

@@ -34,6 +34,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
+from bounded_transfer import pairs_to_flags  # noqa: E402
 from presets import PRESETS  # noqa: E402
 
 from spgjax.cli import OneLineParser  # noqa: E402
@@ -74,7 +75,7 @@ SECTIONS: dict[str, dict] = {
 }
 
 
-def _flags(settings: dict) -> list[str]:
+def settings_to_flags(settings: dict) -> list[str]:
     flags = []
     for name, value in settings.items():
         flag = "--" + name.replace("_", "-")
@@ -87,26 +88,18 @@ def _flags(settings: dict) -> list[str]:
     return flags
 
 
-def _pairs(pairs: list[str]) -> list[str]:
-    flags = []
-    for pair in pairs:
-        name, eq, value = pair.partition("=")
-        flags += [f"--{name.lstrip('-')}"] + (value.split() if eq else [])
-    return flags
-
-
 def programs(args) -> list[tuple[str, str, list[str]]]:
     """(label, folder, run.py argv) of every program of the section, in the order they run."""
     section = SECTIONS[args.section]
     plan = []
     for env in args.envs or section["envs"]:
         for name, (preset, settings, grid) in section["programs"].items():
-            argv = (["--preset", preset] if preset else []) + _flags(settings) + ["--env", env]
+            argv = (["--preset", preset] if preset else []) + settings_to_flags(settings) + ["--env", env]
             for field, values in (grid or {}).items():
                 argv += ["--grid", f"{field.replace('_', '-')}={','.join(f'{v:g}' for v in values)}"]
             if args.steps:
                 argv += ["--steps", str(args.steps)]
-            argv += ["--seeds", str(args.seeds)] + _pairs(args.set)
+            argv += ["--seeds", str(args.seeds)] + pairs_to_flags(args.set)
             plan.append((f"{env}/{name}", os.path.join(args.out, args.section, env, name), argv))
     return plan
 
