@@ -192,10 +192,12 @@ class TrainConfig:
     """Safety Layer: metres added to every keep-out distance of PointGoal's signals (hazard radius 0.2; a vase's reach 0.29), room for the linear model's error and the lidar's 22.5 degree bins."""
     safety_lookahead: float = 0.16
     """Safety Layer: seconds of look-ahead in PointGoal's signals, which keep the distance predicted at the current velocity this far ahead: 0.16 s is the time top speed (1.5 m/s) takes to cover the braking distance (0.24 m), and it makes the action's one-step effect on a signal about 25 times the 0.63 mm of the position alone."""
-    cost_test: Literal["relative", "threshold", "literal"] = "relative"
-    """Safe-SPG: the search's cost test of a candidate against the current best, Q^c(s, cand) < Q^c(s, best) - delta2 (relative), Q^c(s, cand) < delta2 (threshold), or Q^c(s, cand) < Q(s, best) - delta2 (literal: eq. 5.11 as the thesis prints it, a cost value against a reward value)."""
+    # Both defaults come from the PointGoal1 ablation of the 3 x 3 readings (experiments/results/
+    # issue18-safe-spg-ablation-cpu, 40k steps, 3 seeds): threshold / spg had the lowest final episode cost.
+    cost_test: Literal["relative", "threshold", "literal"] = "threshold"
+    """Safe-SPG: the search's cost test of a candidate against the current best, Q^c(s, cand) < delta2 (threshold, the default: the lowest cost in the PointGoal1 ablation), Q^c(s, cand) < Q^c(s, best) - delta2 (relative), or Q^c(s, cand) < Q(s, best) - delta2 (literal: eq. 5.11 as the thesis prints it, a cost value against a reward value)."""
     safe_objective: Literal["dpg", "spg", "spgr"] = "spg"
-    """Safe-SPG: the actor's objective, DDPG's max Q(s, mu(s)) (dpg, eq. 5.12 as the thesis presents it: the searched a* then does not enter the actor's loss), SPG's regression onto the safe a* (spg, eq. 4.3), or SPGR's (spgr, eq. 7.1)."""
+    """Safe-SPG: the actor's objective, SPG's regression onto the safe a* (spg, eq. 4.3, the default: the lowest cost in the PointGoal1 ablation), SPGR's (spgr, eq. 7.1), or DDPG's max Q(s, mu(s)) (dpg, eq. 5.12 as the thesis presents it: the searched a* then does not enter the actor's loss)."""
     actor_warmup_updates: int = 0
     """Gradient updates of the critics (reward and cost) before the actor's first, after the --warmup-steps of random actions (Bounded Transfer Learning's stage 1 lets the cost critic fit before Safe-SPG's search consults it); the critics' targets follow them meanwhile."""
     cost_signal: str = "indicator"

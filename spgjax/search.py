@@ -122,7 +122,7 @@ def cost_test_holds(test: str, qc_candidate: jax.Array, qc_best: jax.Array, q_be
 
 def safe_spg_search(q_fn: Callable[[jax.Array], jax.Array], qc_fn: Callable[[jax.Array], jax.Array],
                     policy_action: jax.Array, stored_action: jax.Array, noise: jax.Array, sigma2: jax.Array,
-                    rounds: int, delta1: jax.Array, delta2: jax.Array, cost_test: str = "relative",
+                    rounds: int, delta1: jax.Array, delta2: jax.Array, cost_test: str = "threshold",
                     unroll: bool = False) -> SafeSearchResult:
     """Safe-SPG's search (thesis Alg. 6): SPG's hill climbing where a candidate is accepted when
 
