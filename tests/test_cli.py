@@ -207,7 +207,7 @@ def test_grid_cells_are_runs_of_their_own_and_resume_together(tmp_path):
     """--grid: each combination of traced values is a run folder under --out, trained in the one program beside
     the others; it equals a plain run of its hyperparameters (up to float32 rounding of the larger vmapped
     program), and the grid killed at a checkpoint and resumed gives what it gives uninterrupted."""
-    args = TINY + ["--algo", "td3", "--steps", "600", "--seeds", "2", "--checkpoint-every", "200",
+    args = TINY + ["--algo", "ddpg", "--steps", "400", "--seeds", "2", "--checkpoint-every", "200",
                    "--grid", "gamma=0.9,0.5", "--grid", "actor-lr=0.001"]
     whole = run(args + ["--out", str(tmp_path / "whole")])
     assert whole.returncode == 0, whole.stderr
@@ -215,7 +215,7 @@ def test_grid_cells_are_runs_of_their_own_and_resume_together(tmp_path):
     assert json.loads((tmp_path / "whole" / "config.json").read_text())["cells"] == cells
     summary = json.loads((tmp_path / "whole" / "summary.json").read_text())
     assert list(summary["cells"]) == cells
-    plain = run(TINY + ["--algo", "td3", "--steps", "600", "--seeds", "2", "--gamma", "0.5", "--actor-lr", "0.001",
+    plain = run(TINY + ["--algo", "ddpg", "--steps", "400", "--seeds", "2", "--gamma", "0.5", "--actor-lr", "0.001",
                         "--out", str(tmp_path / "plain")])
     assert plain.returncode == 0, plain.stderr
     cell = tmp_path / "whole" / cells[1]

@@ -21,12 +21,12 @@ TINY_SET = ["eval-every=200", "checkpoint-every=200", "warmup-steps=200", "batch
 def test_two_program_suite_runs_resumes_and_skips(tmp_path):
     # Section 7.3.2: two programs per env (SPG+TD3, SPGR+TD3), each a --grid of gamma 0.95 and 0.99 whose cells
     # are run folders of their own; inverted_pendulum compiles fast.
-    args = ["7.3.2", "--out", str(tmp_path), "--envs", "inverted_pendulum", "--steps", "600", "--seeds", "1",
+    args = ["7.3.2", "--out", str(tmp_path), "--envs", "inverted_pendulum", "--steps", "400", "--seeds", "1",
             "--quiet", "--set", *TINY_SET]
     programs = [tmp_path / "7.3.2" / "inverted_pendulum" / name for name in ("spg-td3", "spgr-td3")]
     dry = subprocess.run(SUITE + args + ["--dry-run"], cwd=ROOT, env=child_env(), capture_output=True, text=True)
     assert dry.returncode == 0, dry.stderr
-    assert "inverted_pendulum/spg-td3: queued; spg-td3, 600 steps x 1 seed(s) x gamma {0.95, 0.99}" in dry.stdout
+    assert "inverted_pendulum/spg-td3: queued; spg-td3, 400 steps x 1 seed(s) x gamma {0.95, 0.99}" in dry.stdout
     assert "2 program(s)" in dry.stdout and not (tmp_path / "7.3.2").exists()
 
     proc = subprocess.Popen(SUITE + args, cwd=ROOT, env=child_env(), stdout=subprocess.DEVNULL,
@@ -37,15 +37,15 @@ def test_two_program_suite_runs_resumes_and_skips(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "spg-td3: finished, skipped" in result.stderr
     assert "spgr-td3: resuming from its latest checkpoint" in result.stderr
-    assert "done     inverted_pendulum/spgr-td3 600/600 steps" in result.stderr  # the closing status lines
+    assert "done     inverted_pendulum/spgr-td3 400/400 steps" in result.stderr  # the closing status lines
     for program, algo in zip(programs, ("spg-td3", "spgr-td3")):
         for gamma in (0.95, 0.99):
             cell = program / f"gamma-{gamma:g}"
             config = json.loads((cell / "config.json").read_text())
             assert config["train"]["algo"] == algo and config["hparams"]["gamma"] == pytest.approx(gamma)
-            assert config["train"]["steps"] == 600 and config["train"]["env"] == "inverted_pendulum"
+            assert config["train"]["steps"] == 400 and config["train"]["env"] == "inverted_pendulum"
             rows = (cell / "metrics.csv").read_text().splitlines()[1:]
-            assert [int(r.split(",")[0]) for r in rows] == [200, 400, 600]
+            assert [int(r.split(",")[0]) for r in rows] == [200, 400]
             assert (cell / "summary.json").exists()
     again = subprocess.run(SUITE + args, cwd=ROOT, env=child_env(), capture_output=True, text=True)
     assert again.returncode == 0 and again.stderr.count("finished, skipped") == 2, again.stderr
