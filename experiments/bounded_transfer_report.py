@@ -23,6 +23,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from safety_pointgoal1_report import bootstrap_ci  # noqa: E402
 
+from spgjax.plots import per_step_values  # noqa: E402
+
 # Published final return / episode cost at cost limit 25 (../shared POINTGOAL.md): OmniSafe's off-policy
 # benchmark at 3M steps (PointGoal1) and on-policy at 10M (PointGoal2), and the thesis' goal for this chain.
 ANCHORS = {
@@ -91,14 +93,14 @@ def figure(stages, path: str) -> None:
     fig, axes = plt.subplots(2, 3, figsize=(15, 7), squeeze=False)
     for (chain, stage), folder in stages.items():
         rows = _rows(folder)
-        steps = sorted({int(r["step"]) for r in rows})
         for row, key in enumerate(("test_return", "test_cost")):
-            if key not in rows[0]:
+            steps, values = per_step_values(rows, key)
+            if not steps:
                 continue
-            values = np.array([[float(r[key]) for r in rows if int(r["step"]) == step] for step in steps])
             ax = axes[row][stage]
-            line, = ax.plot(steps, values.mean(axis=1), marker=".", label=chain)
-            ax.fill_between(steps, values.min(axis=1), values.max(axis=1), color=line.get_color(), alpha=0.15)
+            line, = ax.plot(steps, [np.mean(v) for v in values], marker=".", label=chain)
+            ax.fill_between(steps, [min(v) for v in values], [max(v) for v in values], color=line.get_color(),
+                            alpha=0.15)
     for stage in range(3):
         axes[0][stage].set_title(f"stage {stage} (pointgoal{stage}): test return")
         axes[1][stage].set_title(f"stage {stage}: test cost")

@@ -72,8 +72,9 @@ def final_figures(members: list[dict]) -> dict | None:
                    std=float(episodes.std()))
     if "cost_mean" in per_seed[0]:
         costs = [p["cost_mean"] for p in per_seed]
+        limit = _limit(members)
         figures.update(cost_mean=float(np.mean(costs)), cost_ci=bootstrap_ci(costs),
-                       within=float(np.mean([c <= _limit(members) for p in per_seed for c in p["costs"]])))
+                       within=float(np.mean([c <= limit for p in per_seed for c in p["costs"]])))
     fps = [float(row["fps"]) for r in members for row in r["rows"] if row.get("fps")]
     if fps:
         figures["fps_per_seed"] = float(np.median(fps))
@@ -85,7 +86,7 @@ def _limit(members: list[dict]) -> float:
     return float(members[0]["hparams"].get("cost_limit", 25.0))
 
 
-def table(groups) -> tuple[list[str], dict]:
+def table(groups, finals: dict) -> tuple[list[str], dict]:
     constrained = any(r["train"].get("env", "").startswith("pointgoal") for runs in groups.values() for r in runs)
     header = "| env | algorithm | seeds | steps | final return, mean [95% CI] | max | std |"
     rule = "|---|---|---|---|---|---|---|"
@@ -96,7 +97,7 @@ def table(groups) -> tuple[list[str], dict]:
     rule += "---|---|"
     lines, data = [header, rule], {}
     for (env, label), members in groups.items():
-        f = final_figures(members)
+        f = finals[(env, label)]
         data[f"{env}/{label}"] = f
         if f is None:
             lines.append(f"| {env} | {label} | - | unfinished | - | - | - |" + (" - | - |" if constrained else "")
@@ -112,11 +113,10 @@ def table(groups) -> tuple[list[str], dict]:
     return lines, data
 
 
-def aggregate(groups) -> tuple[list[str], dict]:
+def aggregate(finals: dict) -> tuple[list[str], dict]:
     """IQM of min-max normalised final scores across envs per algorithm label, over the envs it ran on."""
     scores = defaultdict(dict)
-    for (env, label), members in groups.items():
-        f = final_figures(members)
+    for (env, label), f in finals.items():
         if f is not None:
             scores[env][label] = np.asarray(f["seed_means"])
     envs = [env for env, per in scores.items() if len(per) > 1]  # one algorithm alone has nothing to scale by
@@ -167,8 +167,9 @@ def main(argv=None) -> int:
                        else args.paths[0])
     os.makedirs(out, exist_ok=True)
     groups = group_runs([load_run(f) for f in folders])
-    table_lines, table_data = table(groups)
-    aggregate_lines, aggregate_data = aggregate(groups)
+    finals = {key: final_figures(members) for key, members in groups.items()}
+    table_lines, table_data = table(groups, finals)
+    aggregate_lines, aggregate_data = aggregate(finals)
     figures = curves(groups, out)
     lines = ["# Report", "", f"{len(folders)} run folder(s): " + ", ".join(os.path.relpath(f, out) for f in folders),
              "", "## Final evaluation", "",

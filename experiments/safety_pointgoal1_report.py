@@ -20,6 +20,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from spgjax.analysis import bootstrap_ci  # noqa: E402  (bounded_transfer_report.py imports it from here too)
+from spgjax.plots import per_step_values  # noqa: E402
 
 # OmniSafe's benchmark (off-policy, SafetyPointGoal1-v0, 3M steps): final return / cost (../shared POINTGOAL.md).
 OMNISAFE = {"TD3Lag": (25.27, 28.00), "DDPGLag": (17.17, 20.33)}
@@ -145,12 +146,10 @@ def ablation_figure(groups, path: str) -> bool:
             continue
         drawn = True
         column = COST_TESTS.index(parts[1])
-        steps = sorted({int(r["step"]) for r in rows})
         for row, key in enumerate(("test_return", "test_cost")):
-            values = [[float(r[key]) for r in rows if int(r["step"]) == step] for step in steps]
-            mean = np.array([np.mean(v) for v in values])
+            steps, values = per_step_values(rows, key)
             ax = axes[row][column]
-            line, = ax.plot(steps, mean, marker="o", markersize=3, label=parts[2])
+            line, = ax.plot(steps, [np.mean(v) for v in values], marker="o", markersize=3, label=parts[2])
             ax.fill_between(steps, [min(v) for v in values], [max(v) for v in values], color=line.get_color(),
                             alpha=0.15)
     if not drawn:

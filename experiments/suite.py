@@ -110,11 +110,10 @@ def _progress(folder: str) -> tuple[str, int, int, float | None]:
 
     try:
         with open(os.path.join(folder, "config.json")) as f:
-            train = json.load(f)["train"]
+            saved = json.load(f)
+        train, cells = saved["train"], saved.get("cells")
     except (OSError, ValueError, KeyError):
         return "queued", 0, 0, None
-    with open(os.path.join(folder, "config.json")) as f:
-        cells = json.load(f).get("cells")
     # A grid's rows are in its cells' folders; every cell runs in the one program, so the first one's steps and
     # steps/s are the program's (its steps/s counts one cell's seeds: the program's is that times the cells).
     metrics = os.path.join(folder, cells[0], "metrics.csv") if cells else os.path.join(folder, "metrics.csv")

@@ -15,7 +15,7 @@ import numpy as np
 Rows = Sequence[Mapping[str, Any]]
 
 
-def _series(rows: Rows, key: str) -> tuple[list[int], list[list[float]]]:
+def per_step_values(rows: Rows, key: str) -> tuple[list[int], list[list[float]]]:
     """Steps and, at each, the values of ``key`` over the rows' seeds (blank and non-finite cells left out)."""
     per_step: dict[int, list[float]] = defaultdict(list)
     for row in rows:
@@ -43,7 +43,7 @@ def draw_curves(series: Mapping[str, Rows], path: str, title: str, cost_limit: f
     fig, axes = plt.subplots(1, len(keys), figsize=(6 * len(keys), 4.5), squeeze=False)
     for label, rows in series.items():
         for ax, key in zip(axes[0], keys):
-            steps, values = _series(rows, key)
+            steps, values = per_step_values(rows, key)
             if not steps:
                 continue
             line, = ax.plot(steps, [np.mean(v) for v in values], marker=".", label=label)
