@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Tables and figures from run folders, in the thesis' form (Tables 7.4, 7.7 and 7.8, the figures of chapter 7).
 
-    python experiments/report.py RUN_DIR_OR_FOLDER... [--out DIR]
+    python experiments/report.py RUN_DIR_OR_FOLDER... [--out DIR] [--at-step STEP|max-common]
 
 Every run folder at or below the paths given (experiments/run.py's --out; a suite folder; a chain folder) is
 read. Runs of one algorithm on one env are pooled over their seeds when their settings agree (seed fields
@@ -82,13 +82,53 @@ def final_figures(members: list[dict]) -> dict | None:
     return figures
 
 
+def _seed_values(members: list[dict], column: str, step: int) -> list[float]:
+    """Each seed's ``column`` at the in-training evaluation of ``step`` (metrics.csv: a row per evaluation and
+    seed), seeds of every run of the group."""
+    return [float(row[column]) for r in members for row in r["rows"]
+            if int(row["step"]) == step and row.get(column) not in (None, "", "nan")]
+
+
+def reached_step(members: list[dict]) -> int:
+    """The last evaluation step that every seed of every run in the group has logged (0 for none)."""
+    per_run = []
+    for r in members:
+        seeds = defaultdict(set)
+        for row in r["rows"]:
+            seeds[row.get("seed", "0")].add(int(row["step"]))
+        per_run.append(max(set.intersection(*seeds.values()), default=0) if seeds else 0)
+    return min(per_run, default=0)
+
+
+def step_figures(members: list[dict], step: int) -> dict | None:
+    """A group's figures from the in-training test evaluation at ``step`` instead of the final evaluation, for runs
+    stopped before their end (a device call's time limit): each seed's ``test_return`` there (the mean of its
+    ``eval_episodes`` test episodes); max and std are then over seeds. None where no seed logged that step."""
+    means = _seed_values(members, "test_return", step)
+    if not means or reached_step(members) < step:
+        return None
+    low, high = bootstrap_ci(means)
+    figures = dict(seeds=len(means), steps=[step], seed_means=means, mean=float(np.mean(means)), ci=(low, high),
+                   max=float(np.max(means)), std=float(np.std(means)))
+    costs = _seed_values(members, "test_cost", step)
+    if costs and len(costs) == len(means):
+        limit = _limit(members)
+        figures.update(cost_mean=float(np.mean(costs)), cost_ci=bootstrap_ci(costs),
+                       within=float(np.mean([c <= limit for c in costs])))
+    fps = [float(row["fps"]) for r in members for row in r["rows"] if row.get("fps") and int(row["step"]) <= step]
+    if fps:
+        figures["fps_per_seed"] = float(np.median(fps))
+        figures["fps_total"] = float(np.median(fps)) * len(means)
+    return figures
+
+
 def _limit(members: list[dict]) -> float:
     return float(members[0]["hparams"].get("cost_limit", 25.0))
 
 
-def table(groups, finals: dict) -> tuple[list[str], dict]:
+def table(groups, finals: dict, final: bool = True) -> tuple[list[str], dict]:
     constrained = any(r["train"].get("env", "").startswith("pointgoal") for runs in groups.values() for r in runs)
-    header = "| env | algorithm | seeds | steps | final return, mean [95% CI] | max | std |"
+    header = f"| env | algorithm | seeds | steps | {'final' if final else 'test'} return, mean [95% CI] | max | std |"
     rule = "|---|---|---|---|---|---|---|"
     if constrained:
         header += " episode cost, mean [95% CI] | episodes within limit |"
@@ -153,7 +193,13 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("paths", nargs="+", metavar="RUN_DIR", help="run folders, or folders holding them")
     parser.add_argument("--out", default=None, help="where report.md, report.json and the figures go")
+    parser.add_argument("--at-step", default=None, metavar="STEP|max-common",
+                        help="read every group at this step's in-training test evaluation instead of its final "
+                             "evaluation (runs stopped early); max-common: the last step every group reached")
     args = parser.parse_args(argv)
+    if args.at_step not in (None, "max-common") and not (args.at_step.isdigit() and int(args.at_step) > 0):
+        print(f"report.py: error: --at-step {args.at_step!r}: expected a positive step or max-common", file=sys.stderr)
+        return 2
     missing = [p for p in args.paths if not os.path.isdir(p)]
     if missing:
         print(f"report.py: error: no such folder: {', '.join(missing)}", file=sys.stderr)
@@ -167,16 +213,37 @@ def main(argv=None) -> int:
                        else args.paths[0])
     os.makedirs(out, exist_ok=True)
     groups = group_runs([load_run(f) for f in folders])
-    finals = {key: final_figures(members) for key, members in groups.items()}
-    table_lines, table_data = table(groups, finals)
+    at_step = None
+    if args.at_step == "max-common":
+        reached = [reached_step(members) for members in groups.values()]
+        at_step = min([step for step in reached if step > 0], default=0)
+        if not at_step:
+            print("report.py: error: --at-step max-common: no group has logged an evaluation", file=sys.stderr)
+            return 2
+    elif args.at_step is not None:
+        at_step = int(args.at_step)
+    finals = {key: (final_figures(members) if at_step is None else step_figures(members, at_step))
+              for key, members in groups.items()}
+    table_lines, table_data = table(groups, finals, at_step is None)
     aggregate_lines, aggregate_data = aggregate(finals)
     figures = curves(groups, out)
     lines = ["# Report", "", f"{len(folders)} run folder(s): " + ", ".join(os.path.relpath(f, out) for f in folders),
-             "", "## Final evaluation", "",
-             "Each seed's final weights over its final episodes (thesis protocol: 10 deterministic 1000-step "
-             "episodes). The mean is over seeds, with a 95% percentile-bootstrap interval; max and std are over all "
-             "final episodes of all seeds. steps/s: env steps a second while training (median over chunks, "
-             "evaluation included), per seed and for all seeds of the program together.", "", *table_lines, ""]
+             ""]
+    speed = ("steps/s: env steps a second while training (median over chunks, evaluation included), per seed and "
+             "for all seeds of the program together.")
+    if at_step is None:
+        lines += ["## Final evaluation", "",
+                  "Each seed's final weights over its final episodes (thesis protocol: 10 deterministic 1000-step "
+                  "episodes). The mean is over seeds, with a 95% percentile-bootstrap interval; max and std are over "
+                  "all final episodes of all seeds. " + speed, "", *table_lines, ""]
+    else:
+        lines += [f"## Test evaluation at step {at_step:,}", "",
+                  f"Every group read at its in-training test evaluation of step {at_step:,}"
+                  + (" (the last step every group reached)" if args.at_step == "max-common" else "")
+                  + ", not at a final evaluation: each seed's test return there is the mean of its run's "
+                  "`eval_episodes` deterministic episodes. The mean is over seeds, with a 95% percentile-bootstrap "
+                  "interval; max and std are over seeds. A group that did not reach the step reads `unfinished`. "
+                  + speed, "", *table_lines, ""]
     if aggregate_lines:
         lines += ["## Across envs", "",
                   "Interquartile mean of final returns, each env's min-max normalised over this report's runs (0: "
@@ -187,7 +254,8 @@ def main(argv=None) -> int:
     with open(os.path.join(out, "report.md"), "w") as f:
         f.write("\n".join(lines))
     with open(os.path.join(out, "report.json"), "w") as f:
-        json.dump(dict(runs=[os.path.relpath(p, out) for p in folders], final=table_data, aggregate=aggregate_data),
+        json.dump(dict(runs=[os.path.relpath(p, out) for p in folders], at_step=at_step, final=table_data,
+                       aggregate=aggregate_data),
                   f, indent=1, default=list)
     print("\n".join(table_lines + [""] + aggregate_lines))
     print(f"report.py: wrote {os.path.join(out, 'report.md')} and {len(figures)} figure(s)", file=sys.stderr)

@@ -2,10 +2,11 @@
 """A thesis section's grid as one command (SPEC section 3): its programs run one after another, each resumable and
 skipped when done.
 
-    python experiments/suite.py SECTION [--out DIR] [--steps N] [--seeds N] [--envs E ...] [--set FLAG=VALUE ...]
-                                        [--dry-run]
+    python experiments/suite.py SECTION [--out DIR] [--steps N] [--seeds N] [--envs E ...] [--programs NAME ...]
+                                        [--set FLAG=VALUE ...] [--dry-run]
 
-SECTION is one of the keys of SECTIONS below (7.1, 7.2, 7.3.1, 7.3.2, 7.3.3, 7.4.1, 7.4.2). A section is a set of
+SECTION is one of the keys of SECTIONS below (7.1, 7.2, 7.3.1, 7.3.2, 7.3.3, 7.4.1, 7.4.2, and quality: the
+learning-quality table of SPG and its baselines at one run length). A section is a set of
 programs per env, DIR/SECTION/<env>/<program>: each a run.py run of the section's preset with the program's
 static settings (algorithm, batch, M, replay, Safety Layer) and the section's seeds vmapped. Where a section's
 cells differ only in traced hyperparameters (sigma^2 start, gamma), they are one program: run.py --grid trains
@@ -65,6 +66,14 @@ SECTIONS: dict[str, dict] = {
                        "DDPG vs SPG steps/s (Tables 7.7, 7.8)", envs=PYBULLET,
                   programs={"ddpg": ("alg3-ddpg", {}, None), "td3": (None, dict(algo="td3"), None),
                             "per-spg": ("table7.5-per-spg", {}, None), "spgr-td3": ("table7.6-spgr-td3", {}, None)}),
+    # Not a thesis section: issue 19's learning-quality table, each algorithm at its thesis preset (TD3 at
+    # Fujimoto's defaults), on the PyBullet tasks Brax has, at one run length for all (--steps).
+    "quality": dict(what="learning quality: SPG (Table 7.2), prioritised SPG (Table 7.5, sigma^2 0.7), SPGR+TD3 and "
+                         "SPG+TD3 (Table 7.6, gamma 0.95), TD3 and DDPG (Alg. 3), at one length",
+                    envs=("halfcheetah", "hopper", "walker2d", "ant"),
+                    programs={"spg": ("table7.2-spg", {}, None), "per-spg": ("table7.5-per-spg", {}, None),
+                              "spgr-td3": ("table7.6-spgr-td3", {}, None), "spg-td3": ("table7.6-spg-td3", {}, None),
+                              "td3": (None, dict(algo="td3"), None), "ddpg": ("alg3-ddpg", {}, None)}),
     "7.4.1": dict(what="DDPG with the Safety Layer at gamma {0.9, 0.95, 0.99}, and unguarded (Fig. 7.23, 7.24)",
                   envs=("pointgoal1", "pointgoal2"),
                   programs={f"ddpg{'-sl' if sl else ''}": (None, dict(algo="ddpg", safety_layer=sl, eval_every=10_000,
@@ -94,6 +103,8 @@ def programs(args) -> list[tuple[str, str, list[str]]]:
     plan = []
     for env in args.envs or section["envs"]:
         for name, (preset, settings, grid) in section["programs"].items():
+            if args.programs and name not in args.programs:
+                continue
             argv = (["--preset", preset] if preset else []) + settings_to_flags(settings) + ["--env", env]
             for field, values in (grid or {}).items():
                 argv += ["--grid", f"{field.replace('_', '-')}={','.join(f'{v:g}' for v in values)}"]
@@ -189,6 +200,8 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=None, help="every program's run length (default: the presets')")
     parser.add_argument("--seeds", type=int, default=5, help="seeds of every cell, vmapped in its program (default 5)")
     parser.add_argument("--envs", nargs="+", default=None, help="the envs (default: the section's)")
+    parser.add_argument("--programs", nargs="+", default=None, metavar="NAME",
+                        help="only these of the section's programs (default: all; --dry-run lists them)")
     parser.add_argument("--set", nargs="*", default=[], metavar="FLAG=VALUE", help="a run.py flag for every program")
     parser.add_argument("--dry-run", action="store_true", help="list the programs and what each allocates; run nothing")
     parser.add_argument("--quiet", action="store_true", help="no progress lines from the runs themselves")
@@ -212,6 +225,11 @@ def main(argv=None) -> int:
             return 0
         return chain_main(chain)
 
+    if args.programs:
+        known = SECTIONS[args.section]["programs"]
+        unknown = [name for name in args.programs if name not in known]
+        if unknown:
+            parser.error(f"--programs {' '.join(unknown)}: not a program of {args.section}; valid: {', '.join(known)}")
     plan = programs(args)
     if args.dry_run:
         return dry_run(plan)

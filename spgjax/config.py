@@ -92,6 +92,8 @@ class HParams:
     """SPG search: final variance sigma^2 (thesis chapter 4: 1 -> 0.01)."""
     sigma2_decay_steps: float = 0.0
     """SPG search: gradient updates over which sigma^2 decays linearly to --sigma2-end (0: the run's number of gradient updates, so it anneals "over the course of training", chapter 4; a preset's table value, 6,000,000 in Tables 7.3, 7.5, 7.6, applies where the run has that many updates)."""
+    actor_preactivation_penalty: float = 0.0
+    """Weight of a penalty on the actor's pre-tanh output z, weight * mean over the batch of sum_j z_j^2, added to every actor loss (not in the thesis; rlkit's policy_pre_activation_weight). 0, the default, adds nothing. Where dQ/da keeps one sign, DDPG drives tanh into saturation (|a| = 1, a zero gradient) at any actor lr, and a saturated actor cannot learn again: the metric 'saturated' logs the fraction of action elements beyond 0.99."""
     spgr_alpha: float = 2.5
     """SPGR+TD3: alpha of eq. 7.2, lambda = alpha / mean |Q| (Table 7.6: 2.5)."""
     cost_gamma: float = 0.99

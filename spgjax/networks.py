@@ -23,12 +23,14 @@ class Actor(nn.Module):
     action_size: int
 
     @nn.compact
-    def __call__(self, obs: jax.Array) -> jax.Array:
+    def __call__(self, obs: jax.Array, squash: bool = True) -> jax.Array:
+        """mu(s); with ``squash=False`` the output layer's pre-activation z, mu(s) = tanh(z)."""
         # The hidden layers are built first, so they are Dense_0.. and the output layer the last: flax names
         # layers in the order they are made, and nn.Dense(...)(relu_layers(...)) would make the output Dense_0,
         # changing every parameter's name and initial value (and breaking older checkpoints' restore).
         hidden = relu_layers(obs, self.hidden)
-        return jnp.tanh(nn.Dense(self.action_size)(hidden))
+        preactivation = nn.Dense(self.action_size)(hidden)
+        return jnp.tanh(preactivation) if squash else preactivation
 
 
 class Critic(nn.Module):
@@ -58,6 +60,7 @@ class Networks(NamedTuple):
 
     actor_init: callable
     actor_apply: callable  # (params, obs) -> action
+    actor_preactivation: callable  # (params, obs) -> z, the output layer before its tanh (action = tanh(z))
     critic_init: callable  # key -> params with leading axis num_critics
     critic_apply: callable  # (params, obs, action) -> q [num_critics, ...]
     num_critics: int
@@ -88,7 +91,11 @@ def make_networks(obs_size: int, action_size: int, actor_hidden: Sequence[int] =
         # keep one: XLA does not drop the others, so TD3's actor loss and the SPG search paid for Q_2 too.
         return critic.apply(jax.tree.map(lambda p: p[0], params), obs, action)
 
-    return Networks(actor_init=actor_init, actor_apply=actor.apply, critic_init=critic_init,
+    def actor_preactivation(params, obs):
+        return actor.apply(params, obs, squash=False)
+
+    return Networks(actor_init=actor_init, actor_apply=actor.apply, actor_preactivation=actor_preactivation,
+                    critic_init=critic_init,
                     critic_apply=critic_apply, num_critics=num_critics, q1_apply=q1_apply)
 
 

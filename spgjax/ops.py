@@ -79,6 +79,32 @@ def spg_regression_loss(policy_actions: jax.Array, target_actions: jax.Array) ->
     return jnp.mean(jnp.square(policy_actions - jax.lax.stop_gradient(target_actions)))
 
 
+def saturated_fraction(policy_actions: jax.Array, bound: float = 0.99) -> jax.Array:
+    """The fraction of a batch's [B, A] action elements with |mu(s)_j| > ``bound``, with no gradient.
+
+    A tanh output beyond 0.99 has a derivative below 0.02 (1 - 0.99^2), and at |a| = 1 in float32 it is exactly
+    0, so no actor loss that reaches the actor through mu(s) moves those elements: DDPG's Q gradient, SPG's
+    regression onto a* and SPGR's both vanish. A fraction near 1 is an actor that has stopped learning (a high
+    actor learning rate does this: DDPG at 1e-2 on PointGoal saturated every element within 15k updates).
+    """
+    chex.assert_rank(policy_actions, 2)
+    return jnp.mean((jnp.abs(jax.lax.stop_gradient(policy_actions)) > bound).astype(jnp.float32))
+
+
+def preactivation_penalty(preactivation: jax.Array, weight: jax.Array) -> jax.Array:
+    """A penalty on the actor's pre-tanh output z, mu(s) = tanh(z), over a batch [B, A]:
+
+        P = weight * 1/B sum_i sum_j z_ij^2
+
+    Not in the thesis: an option (rlkit's ``policy_pre_activation_weight`` of its DDPG and TD3), off at weight 0.
+    Its gradient, 2 weight z, does not vanish where tanh saturates, so it holds an actor that a consistent sign
+    of dQ/da pushes towards |a| = 1 (DDPG on PointGoal, whatever the actor lr) where a later loss can still move
+    it, and pulls back one already there.
+    """
+    chex.assert_rank(preactivation, 2)
+    return weight * jnp.mean(jnp.sum(jnp.square(preactivation), axis=-1))
+
+
 def spgr_lambda(alpha: jax.Array, q_normaliser: jax.Array) -> jax.Array:
     """SPGR's weight of the Q term (thesis eq. 7.2), from one batch [B] of Q values, with no gradient:
 

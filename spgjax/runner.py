@@ -308,9 +308,12 @@ def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> 
             raise ConfigError("--grid and --init-from do not go together: start each grid value from the source "
                               "as a run of its own")
     if config.init_from is not None:
-        from spgjax.transfer import check_source
+        from spgjax.transfer import check_source, saturation_warning
 
         check_source(config)  # a folder with no finished run, or a part it lacks: before anything is written
+        warning = saturation_warning(config)
+        if warning:  # printed under --quiet too: a chain's later stages cannot learn from such an actor
+            print(f"spgjax: warning: {warning}", file=sys.stderr, flush=True)
     out = args.out or os.path.join("results", f"{config.algo}-{config.env}-{time.strftime('%Y%m%d-%H%M%S')}")
     # Under jax.distributed only process 0 checks: the others may find the folder it has just begun.
     first_process = distributed is None or distributed[2] == 0

@@ -73,6 +73,38 @@ def check_source(config: TrainConfig) -> tuple[TrainConfig, int]:
     return src_config, src_config.steps
 
 
+# ops.saturated_fraction above which the source's actor is reported as saturated before it is transferred.
+SATURATED_WARNING = 0.9
+
+
+def saturation_warning(config: TrainConfig) -> str | None:
+    """A one-line warning where ``config.init_from``'s actor, taken by this run, ended saturated: its last logged
+    ``saturated`` (ops.saturated_fraction of mu(s) on the replayed batch, mean over seeds) is at least
+    SATURATED_WARNING. Such an actor's tanh gradient is zero, so the new run's actor loss cannot move it. None
+    where the actor is not taken or the source logged no such column (runs from before it existed)."""
+    if "actor" not in parse_parts(config.init_parts):
+        return None
+    import csv
+
+    by_step: dict[int, list[float]] = {}
+    try:
+        with open(os.path.join(config.init_from, "metrics.csv"), newline="") as f:
+            for row in csv.DictReader(f):  # one row per evaluation and seed
+                if row.get("saturated") not in (None, "", "nan"):
+                    by_step.setdefault(int(row["step"]), []).append(float(row["saturated"]))
+    except (OSError, ValueError, KeyError):
+        return None
+    if not by_step:
+        return None
+    step = max(by_step)
+    fraction = float(np.mean(by_step[step]))
+    if fraction < SATURATED_WARNING:
+        return None
+    return (f"--init-from {config.init_from!r}: its actor ended saturated ({fraction:.0%} of action elements beyond "
+            f"|a| > 0.99 at step {step:,}, mean over seeds); tanh's gradient there is zero, so this run's actor "
+            f"loss will barely move it (train the source at a smaller --actor-lr)")
+
+
 def _item(source: str, step: int) -> str:
     return os.path.abspath(os.path.join(source, "checkpoints", str(step), "default"))
 

@@ -78,3 +78,25 @@ def test_spgr_actor_loss_known_values():
     np.testing.assert_array_equal(g_astar, np.zeros(2))
     np.testing.assert_allclose(g_policy, [-2.5 / 3 / 2] * 2, rtol=1e-6)
 
+
+
+def test_saturated_fraction_counts_elements_beyond_the_bound():
+    actions = jnp.array([[0.5, -0.995], [1.0, 0.99], [-1.0, 0.0]])
+    # Beyond 0.99 in absolute value: -0.995, 1.0, -1.0 (0.99 itself is not beyond).
+    assert float(ops.saturated_fraction(actions)) == pytest.approx(3 / 6)
+    assert float(ops.saturated_fraction(actions, bound=0.4)) == pytest.approx(5 / 6)
+    assert float(jax.grad(lambda a: ops.saturated_fraction(a))(actions).sum()) == 0.0
+    with pytest.raises(AssertionError):
+        ops.saturated_fraction(jnp.zeros(3))
+
+
+def test_preactivation_penalty_known_value_and_gradient():
+    z = jnp.array([[3.0, -4.0], [1.0, 0.0]])
+    # weight * mean over rows of the row's sum of squares: 0.5 * (25 + 1) / 2.
+    assert float(ops.preactivation_penalty(z, jnp.float32(0.5))) == pytest.approx(6.5)
+    # Its gradient, 2 weight z / B, stays where tanh's has vanished (z = 20: tanh'(z) is 0 in float32).
+    saturated = jnp.array([[20.0, -20.0]])
+    grad = jax.grad(lambda x: ops.preactivation_penalty(x, jnp.float32(0.1)))(saturated)
+    np.testing.assert_allclose(grad, [[4.0, -4.0]], rtol=1e-6)
+    assert float(jax.grad(lambda x: jnp.sum(jnp.tanh(x)))(saturated).sum()) == 0.0
+    assert float(ops.preactivation_penalty(z, jnp.float32(0.0))) == 0.0

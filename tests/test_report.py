@@ -99,6 +99,29 @@ def test_report_on_synthetic_runs(tmp_path):
     assert empty.returncode == 2 and "no run folder" in empty.stderr
 
 
+def test_report_at_step_reads_runs_stopped_early(tmp_path):
+    suite = tmp_path / "suite"
+    _run_folder(suite / "spg", "spg", "hopper", [10.0, 20.0, 30.0])
+    _run_folder(suite / "td3", "td3", "hopper", [4.0, 8.0])
+    # td3 stopped after its step-100 evaluation (a device call's time limit): no summary, no step-200 rows.
+    (suite / "td3" / "summary.json").unlink()
+    metrics = suite / "td3" / "metrics.csv"
+    metrics.write_text("".join(line for line in metrics.read_text().splitlines(True) if not line.startswith("200,")))
+    result = subprocess.run(REPORT + [str(suite), "--at-step", "max-common"], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    report = (suite / "report.md").read_text()
+    # Step 100, the last every group reached: each seed's test return there is its mean x 100 / 200.
+    assert "## Test evaluation at step 100" in report
+    low, high = bootstrap_ci([5.0, 10.0, 15.0])
+    assert f"| hopper | spg | 3 | 100 | 10.00 [{low:.2f}, {high:.2f}] | 15.00 | 4.08 |" in report
+    assert "| hopper | td3 | 2 | 100 | 3.00 [2.00, 4.00] | 4.00 | 1.00 |" in report
+    assert json.loads((suite / "report.json").read_text())["at_step"] == 100
+    later = subprocess.run(REPORT + [str(suite), "--at-step", "200"], capture_output=True, text=True)
+    assert later.returncode == 0 and "| hopper | td3 | - | unfinished |" in (suite / "report.md").read_text()
+    bad = subprocess.run(REPORT + [str(suite), "--at-step", "last"], capture_output=True, text=True)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--at-step" in bad.stderr
+
+
 def test_run_writes_curves_and_tensorboard_events(tmp_path):
     args = [a for a in TINY if a != "--no-curves"] + ["--algo", "ddpg", "--steps", "400", "--seeds", "2",
                                                       "--tensorboard", "--out", str(tmp_path / "r")]

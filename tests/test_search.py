@@ -209,3 +209,41 @@ def test_q1_apply_is_the_first_critic():
     both = networks.critic_apply(critic, batch.obs, batch.action)
     np.testing.assert_allclose(networks.q1_apply(critic, batch.obs, batch.action), both[0], rtol=1e-6, atol=1e-6)
     assert not np.allclose(both[0], both[1])  # the two critics differ, so taking the wrong one would show
+
+
+def test_actor_losses_add_the_preactivation_penalty_and_log_saturation():
+    """DDPG's and SPG's actor losses at --actor-preactivation-penalty w: the unpenalised loss plus
+    w * mean_i sum_j z_ij^2 (z the actor's pre-tanh output), and ``saturated`` the fraction of |mu(s)| > 0.99; a
+    saturated actor gets a gradient from the penalty alone."""
+    import dataclasses
+
+    from spgjax.agents.offpolicy import dpg_actor_loss, spg_actor_loss
+    from spgjax.config import HParams
+    from spgjax.networks import make_networks
+    from spgjax.replay import Transition
+
+    networks = make_networks(3, 2, (8,), (8,))
+    keys = jax.random.split(jax.random.key(0), 4)
+    actor, critic = networks.actor_init(keys[0]), networks.critic_init(keys[1])
+    obs = jax.random.normal(keys[2], (5, 3))
+    batch = Transition(obs=obs, action=jnp.zeros((5, 2)), reward=jnp.zeros(5), next_obs=obs, terminated=jnp.zeros(5),
+                       cost=jnp.zeros(5), constraints=jnp.zeros((5, 0)))
+    z = networks.actor_preactivation(actor, obs)
+    np.testing.assert_array_equal(jnp.tanh(z), networks.actor_apply(actor, obs))
+    plain, weighted = HParams(), dataclasses.replace(HParams(), actor_preactivation_penalty=0.3)
+    for loss in (dpg_actor_loss(networks), spg_actor_loss(networks, 4, 4)):
+        args = (critic, critic, batch)
+        base, values = loss(actor, *args, plain, jnp.int32(0), keys[3])
+        penalised, _ = loss(actor, *args, weighted, jnp.int32(0), keys[3])
+        assert float(penalised) == pytest.approx(float(base) + 0.3 * float(jnp.mean(jnp.sum(z ** 2, axis=-1))), rel=1e-5)
+        assert float(values["saturated"]) == float(jnp.mean(jnp.abs(jnp.tanh(z)) > 0.99))
+    # An actor whose output bias is huge: tanh is flat there, so DDPG's loss has no gradient without the penalty.
+    out_layer = sorted(actor["params"])[-1]
+    saturated = jax.tree.map(lambda p: p, actor)
+    saturated["params"][out_layer]["bias"] = jnp.full((2,), 30.0)
+    loss = dpg_actor_loss(networks)
+    _, values = loss(saturated, critic, critic, batch, plain, jnp.int32(0), keys[3])
+    assert float(values["saturated"]) == 1.0
+    grad = lambda h: jax.grad(lambda p: loss(p, critic, critic, batch, h, jnp.int32(0), keys[3])[0])(saturated)
+    assert float(jnp.abs(grad(plain)["params"][out_layer]["bias"]).max()) == 0.0
+    assert float(jnp.abs(grad(weighted)["params"][out_layer]["bias"]).min()) > 1.0

@@ -177,3 +177,31 @@ def test_chain_report_on_synthetic_stages(tmp_path):
     assert "- stage 0, stage0: spg on pointgoal0, 200 steps, 2 seed(s), from scratch" in report
     assert "- stage 1, safe-gc0.4: spg on pointgoal1, 200 steps, 2 seed(s), from stage0 (actor,critic)" in report
     assert (tmp_path / "stages.png").stat().st_size > 10_000
+
+
+def test_saturation_warning_reads_the_sources_last_evaluation(tmp_path):
+    import dataclasses
+
+    from spgjax.config import TrainConfig
+    from spgjax.transfer import saturation_warning
+
+    def source_with(rows):
+        folder = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
+        folder.mkdir()
+        (folder / "metrics.csv").write_text("step,seed,test_return,saturated\n"
+                                            + "".join(f"{s},{seed},0.0,{v}\n" for s, seed, v in rows))
+        return dataclasses.replace(TrainConfig(), init_from=str(folder), init_parts="actor,critic")
+
+    # The last step's mean over seeds decides: 0.95 at step 2000 warns, however the earlier step read.
+    warned = source_with([(1000, 0, 0.1), (1000, 1, 0.2), (2000, 0, 1.0), (2000, 1, 0.9)])
+    message = saturation_warning(warned)
+    assert message is not None and "95% of action elements" in message and "step 2,000" in message
+    assert saturation_warning(source_with([(1000, 0, 1.0), (2000, 0, 0.5), (2000, 1, 0.6)])) is None
+    # The critic alone is not the actor: nothing to warn of.
+    assert saturation_warning(dataclasses.replace(warned, init_parts="critic")) is None
+    # A source from before the metric existed, or one with no metrics file.
+    legacy = tmp_path / "legacy"
+    legacy.mkdir()
+    (legacy / "metrics.csv").write_text("step,seed,test_return\n1000,0,1.0\n")
+    assert saturation_warning(dataclasses.replace(warned, init_from=str(legacy))) is None
+    assert saturation_warning(dataclasses.replace(warned, init_from=str(tmp_path / "absent"))) is None

@@ -26,7 +26,8 @@ from flax import struct
 from spgjax import ops
 from spgjax.agents.base import Agent, EndedEpisodes, ReadsThrough, gradient_step, init_optimizer, metric
 from spgjax.agents.cost_critic import CostCriticState, make_cost_critic
-from spgjax.agents.offpolicy import AgentState, AlgoSpec, gaussian_act, init_agent, make_update, target_action
+from spgjax.agents.offpolicy import (AgentState, AlgoSpec, actor_outputs, gaussian_act, init_agent, make_update,
+                                     target_action)
 from spgjax.config import TrainConfig
 from spgjax.networks import Networks, make_networks
 from spgjax.replay import Transition
@@ -99,11 +100,11 @@ def lagrangian_actor_loss(networks: Networks, cost_networks: Networks):
     critic's parameters and lambda."""
 
     def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context):
-        del search_critic_params, hparams, num_updates, key
-        actions = networks.actor_apply(actor_params, batch.obs)
+        del search_critic_params, num_updates, key
+        actions, penalty, values = actor_outputs(networks, actor_params, batch.obs, hparams)
         q1 = networks.q1_apply(critic_params, batch.obs, actions)
         qc = cost_networks.q1_apply(context["cost_critic_params"], batch.obs, actions)
-        return ops.lagrangian_actor_loss(q1, qc, context["multiplier"]), {}
+        return ops.lagrangian_actor_loss(q1, qc, context["multiplier"]) + penalty, values
 
     return loss
 

@@ -37,7 +37,8 @@ class AgentState:
 
 # actor_loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context)
 #   -> (loss, values): values a dict of the scalars named in AlgoSpec.actor_metrics (SPG's search: the
-#   fraction of rows it improved, "improved"), logged weighted by whether the actor was updated. critic_params is the critic after this update's critic step (DDPG and TD3
+#   fraction of rows it improved, "improved"; every loss: "saturated", ops.saturated_fraction of mu(s) on the
+#   batch), logged weighted by whether the actor was updated. critic_params is the critic after this update's critic step (DDPG and TD3
 #   differentiate through it); search_critic_params is the critic before it (SPG's Alg. 5 runs the search,
 #   line 13, before the critic step, line 16). context: what an algorithm built on this update passes to its
 #   own actor loss (the Lagrangian methods: the cost critic and the multiplier); None otherwise.
@@ -51,7 +52,7 @@ class AlgoSpec(NamedTuple):
     actor_loss: ActorLoss
     target_smoothing: bool  # TD3's noise on the target action
     policy_delay: int
-    actor_metrics: tuple[str, ...] = ()  # the names of the values the actor loss returns beside its loss
+    actor_metrics: tuple[str, ...] = ("saturated",)  # the names of the values the actor loss returns beside its loss
     # Critic updates before the actor's first (Bounded Transfer Learning's stage 1 lets the cost critic fit
     # before Safe-SPG's search consults it). The critic's target follows it at every one of them.
     actor_warmup: int = 0
@@ -69,14 +70,24 @@ def init_agent(key: jax.Array, networks: Networks, actor_lr: jax.Array, critic_l
                       num_updates=jnp.int32(0))
 
 
+def actor_outputs(networks: Networks, actor_params, obs: jax.Array, hparams) -> tuple[jax.Array, jax.Array, dict]:
+    """(mu(s) [B, A], the pre-activation penalty, the values every actor loss logs) of a batch of states: the
+    actor's output computed once for each loss, its penalty (ops.preactivation_penalty at
+    hparams.actor_preactivation_penalty, exactly 0 at its default 0) and ``saturated`` (ops.saturated_fraction)."""
+    preactivation = networks.actor_preactivation(actor_params, obs)
+    policy = jnp.tanh(preactivation)
+    penalty = ops.preactivation_penalty(preactivation, hparams.actor_preactivation_penalty)
+    return policy, penalty, dict(saturated=ops.saturated_fraction(policy))
+
+
 def dpg_actor_loss(networks: Networks) -> ActorLoss:
     """Deterministic policy gradient: maximise Q_1(s, mu(s)) (DDPG Alg. 3 line 14; TD3 uses Q_1 too)."""
 
     def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context=None):
-        del search_critic_params, hparams, num_updates, key, context
-        actions = networks.actor_apply(actor_params, batch.obs)
+        del search_critic_params, num_updates, key, context
+        actions, penalty, values = actor_outputs(networks, actor_params, batch.obs, hparams)
         q1 = networks.q1_apply(critic_params, batch.obs, actions)
-        return -jnp.mean(q1), {}
+        return -jnp.mean(q1) + penalty, values
 
     return loss
 
@@ -116,17 +127,17 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
 
     def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context=None):
         del context
-        policy = networks.actor_apply(actor_params, batch.obs)  # [B, A]
+        policy, penalty, values = actor_outputs(networks, actor_params, batch.obs, hparams)  # [B, A]
         sigma2 = linear_schedule(hparams.sigma2_start, hparams.sigma2_end, hparams.sigma2_decay_steps,
                                  num_updates.astype(jnp.float32))
         noise = jax.random.normal(key, (policy.shape[0], num_samples, policy.shape[1]))
         found = batched_search(networks, search_critic_params, batch.obs, policy, batch.action, noise, sigma2, rounds,
                                unroll, search_critic)
         target = jax.lax.stop_gradient(found.action)
-        values = dict(improved=jnp.mean(found.improved.astype(jnp.float32)))
+        values.update(improved=jnp.mean(found.improved.astype(jnp.float32)))
         if not regularised:
-            return ops.spg_regression_loss(policy, target), values
-        return spgr_loss(networks, critic_params, batch.obs, policy, target, hparams, normalizer), values
+            return ops.spg_regression_loss(policy, target) + penalty, values
+        return spgr_loss(networks, critic_params, batch.obs, policy, target, hparams, normalizer) + penalty, values
 
     return loss
 
@@ -151,12 +162,12 @@ def make_spec(config: TrainConfig, networks: Networks) -> AlgoSpec:
         # for s at s' (Q'(s', a*(s))) and left the actor target unused.
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
                               unroll=config.search_unroll)
-        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, actor_metrics=("improved",))
+        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, actor_metrics=("improved", "saturated"))
     if algo in ("spg-td3", "spgr-td3"):
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
                               regularised=algo == "spgr-td3", normalizer=config.spgr_normalizer,
                               unroll=config.search_unroll)
-        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, actor_metrics=("improved",))
+        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, actor_metrics=("improved", "saturated"))
     raise ValueError(f"unknown algo {algo!r}")
 
 

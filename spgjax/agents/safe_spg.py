@@ -32,7 +32,7 @@ from flax import struct
 from spgjax import ops
 from spgjax.agents.base import Agent, ReadsThrough
 from spgjax.agents.cost_critic import CostCriticState, make_cost_critic
-from spgjax.agents.offpolicy import (AgentState, AlgoSpec, gaussian_act, init_agent, make_update, spgr_loss,
+from spgjax.agents.offpolicy import (AgentState, AlgoSpec, actor_outputs, gaussian_act, init_agent, make_update, spgr_loss,
                                      state_scorer, target_action)
 from spgjax.config import TrainConfig
 from spgjax.networks import Networks, make_networks
@@ -75,7 +75,7 @@ def safe_actor_loss(networks: Networks, cost_networks: Networks, config: TrainCo
     objective, num_samples = config.safe_objective, config.spg_samples
 
     def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context):
-        policy = networks.actor_apply(actor_params, batch.obs)  # [B, A]
+        policy, penalty, values = actor_outputs(networks, actor_params, batch.obs, hparams)  # [B, A]
         sigma2 = linear_schedule(hparams.sigma2_start, hparams.sigma2_end, hparams.sigma2_decay_steps,
                                  num_updates.astype(jnp.float32))
         delta1, delta2 = safe_margins(hparams, num_updates)
@@ -84,14 +84,15 @@ def safe_actor_loss(networks: Networks, cost_networks: Networks, config: TrainCo
                                     batch.obs, policy, batch.action, noise, sigma2, rounds, delta1, delta2,
                                     config.cost_test, config.search_unroll)
         target = jax.lax.stop_gradient(found.action)
-        values = dict(improved=jnp.mean(found.improved.astype(jnp.float32)),
+        values.update(improved=jnp.mean(found.improved.astype(jnp.float32)),
                       cost_rejected=jnp.mean(found.cost_rejected.astype(jnp.float32)),
                       qc_astar=jnp.mean(found.qc_best), delta1=delta1)
         if objective == "dpg":
-            return -jnp.mean(networks.q1_apply(critic_params, batch.obs, policy)), values
+            return -jnp.mean(networks.q1_apply(critic_params, batch.obs, policy)) + penalty, values
         if objective == "spg":
-            return ops.spg_regression_loss(policy, target), values
-        return spgr_loss(networks, critic_params, batch.obs, policy, target, hparams, config.spgr_normalizer), values
+            return ops.spg_regression_loss(policy, target) + penalty, values
+        return spgr_loss(networks, critic_params, batch.obs, policy, target, hparams,
+                         config.spgr_normalizer) + penalty, values
 
     return loss
 
@@ -103,7 +104,7 @@ def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
     cost_critic = make_cost_critic(config, env)
     spec = AlgoSpec(config.algo, safe_actor_loss(networks, cost_critic.networks, config),
                     target_smoothing=config.target_smoothing, policy_delay=config.policy_delay,
-                    actor_metrics=("improved", "cost_rejected", "qc_astar", "delta1"),
+                    actor_metrics=("improved", "cost_rejected", "qc_astar", "delta1", "saturated"),
                     actor_warmup=config.actor_warmup_updates)
     reward_update = make_update(spec, networks, seed_axis)
     base_act = gaussian_act(networks)
