@@ -28,6 +28,13 @@ def test_two_program_suite_runs_resumes_and_skips(tmp_path):
     assert dry.returncode == 0, dry.stderr
     assert "inverted_pendulum/spg-td3: queued; spg-td3, 400 steps x 1 seed(s) x gamma {0.95, 0.99}" in dry.stdout
     assert "2 program(s)" in dry.stdout and not (tmp_path / "7.3.2").exists()
+    # --programs picks some of a section's programs; an unknown name is one line, exit 2.
+    one = subprocess.run(SUITE + args + ["--dry-run", "--programs", "spgr-td3"], cwd=ROOT, env=child_env(),
+                         capture_output=True, text=True)
+    assert one.returncode == 0 and "1 program(s)" in one.stdout and "spg-td3:" not in one.stdout, one.stderr
+    bad = subprocess.run(SUITE + args + ["--programs", "sac"], cwd=ROOT, env=child_env(), capture_output=True,
+                         text=True)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "valid: spg-td3, spgr-td3" in bad.stderr
 
     proc = subprocess.Popen(SUITE + args, cwd=ROOT, env=child_env(), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
