@@ -279,20 +279,18 @@ def test_episode_reset_draws_a_new_layout_and_checkpoints_round_trip(tmp_path):
 
 def test_cli_trains_pointgoal_and_logs_cost(tmp_path):
     out = tmp_path / "run"
-    # TD3-Lag under a Safety Layer: the cost-aware pieces together, so the run also logs its cost critic,
-    # multiplier and the layer's interventions.
-    args = ["--env", "pointgoal1", "--algo", "td3-lag", "--safety-layer", "--safety-pretrain-steps", "512",
-            "--safety-pretrain-envs", "64", "--safety-fit-updates", "50", "--safety-batch-size", "64", "--steps", "600",
-            "--eval-every", "300", "--warmup-steps", "200", "--batch-size", "32", "--actor-hidden", "32", "32",
-            "--critic-hidden", "32", "32", "--episode-length", "150", "--final-eval-episodes", "2", "--quiet",
-            "--out", str(out)]
+    # TD3-Lag, so the run also logs its cost critic and multiplier. Not under the Safety Layer: its pretraining
+    # program compiles MJX once more, which doubled this test's time (about 420 s of the suite's 28 minutes);
+    # tests/test_safety_layer.py trains the layer end to end (fit, interventions, resume) on a probe env.
+    args = ["--env", "pointgoal1", "--algo", "td3-lag", "--steps", "600", "--eval-every", "300", "--warmup-steps",
+            "200", "--batch-size", "32", "--actor-hidden", "32", "32", "--critic-hidden", "32", "32",
+            "--episode-length", "150", "--final-eval-episodes", "2", "--quiet", "--out", str(out)]
     result = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "run.py")] + args,
                             capture_output=True, text=True, cwd=ROOT, env=child_env())
     assert result.returncode == 0, result.stderr
     header = (out / "metrics.csv").read_text().splitlines()[0].split(",")
     assert header[:5] == ["step", "seed", "test_return", "test_cost", "train_return"] and "train_cost" in header
-    assert {"qc_mean", "cost_critic_loss", "lambda", "recent_episode_cost", "safety_intervention",
-            "safety_correction", "safety_fit_r2"} <= set(header)
+    assert {"qc_mean", "cost_critic_loss", "lambda", "recent_episode_cost", "saturated"} <= set(header)
     summary = json.loads((out / "summary.json").read_text())
     per_seed = summary["final_eval"]["per_seed"][0]
     assert len(per_seed["costs"]) == 2 and 0 <= per_seed["cost_mean"] <= 150

@@ -120,6 +120,8 @@ def test_layer_keeps_the_constraint_that_the_policy_violates(corridor_run):
     for m in metrics:
         assert float(m.test_cost) == 0.0
     assert float(metrics[-1].agent["safety_intervention"]) > 0.3
+    # The layer's other logged figures (the CSV's columns: tests/test_pointgoal.py no longer runs the layer).
+    assert {"safety_correction", "safety_fit_r2"} <= set(metrics[-1].agent)
     assert float(metrics[-1].test_return) == pytest.approx(10 * (SafetyCorridor.limit - config.safety_margin), abs=0.05)
     bare_config, _ = probe_config("ddpg", **{**SL_PROBE, "safety_layer": False}, steps=3000, warmup_steps=300)
     bare = make_train(bare_config, env=VecEnv(SafetyCorridor(), bare_config.episode_length))
