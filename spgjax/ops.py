@@ -207,3 +207,74 @@ def pid_multiplier(integral: jax.Array, previous_cost: jax.Array, episode_cost: 
     integral = jnp.maximum(0.0, integral + ki * error)
     derivative = jnp.maximum(0.0, episode_cost - previous_cost)
     return jax.lax.stop_gradient(jnp.maximum(0.0, kp * error + integral + kd * derivative)), jax.lax.stop_gradient(integral)
+
+
+def gae(rewards: jax.Array, values: jax.Array, next_values: jax.Array, terminated: jax.Array, truncated: jax.Array,
+        gamma: jax.Array, lam: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Generalised advantage estimation (Schulman et al. 2016, eq. 11-16) of one env's rollout of T steps, with
+    the time limit read as a cut, not an end:
+
+        delta_t = r_t + gamma (1 - term_t) V(s'_t) - V(s_t)
+        A_t     = delta_t + gamma lam (1 - term_t) (1 - trunc_t) A_{t+1},    A_T = 0
+        R_t     = A_t + V(s_t)                                               (the value target)
+
+    s'_t is the step's true next state, also at the end of an episode (VecEnv keeps it), so a truncated step
+    bootstraps from V(s'_t) and a terminated one does not; either stops the recursion, since step t + 1 then
+    belongs to the next episode. The last step of the rollout bootstraps from V(s'_{T-1}) the same way. The
+    thesis (3.1.2) gives PPO's GAE without time limits; this is Brax's and CleanRL's handling of them.
+
+    Args: rewards, values (V(s_t)), next_values (V(s'_t)), terminated, truncated: [T] (the flags as 0/1 floats
+    or bools); gamma, lam: scalars. Returns (advantages [T], returns [T]), with no gradient.
+    """
+    chex.assert_rank([rewards, values, next_values, terminated, truncated], 1)
+    chex.assert_equal_shape([rewards, values, next_values, terminated, truncated])
+    chex.assert_rank([gamma, lam], 0)
+    terminated, truncated = terminated.astype(jnp.float32), truncated.astype(jnp.float32)
+    deltas = rewards + gamma * (1.0 - terminated) * next_values - values
+    carries = gamma * lam * (1.0 - terminated) * (1.0 - truncated)
+
+    def backward(advantage, step):
+        delta, carry = step
+        advantage = delta + carry * advantage
+        return advantage, advantage
+
+    _, advantages = jax.lax.scan(backward, jnp.zeros_like(rewards[0]), (deltas, carries), reverse=True)
+    advantages = jax.lax.stop_gradient(advantages)
+    return advantages, jax.lax.stop_gradient(advantages + values)
+
+
+def ppo_clipped_surrogate(log_ratio: jax.Array, advantages: jax.Array, clip_epsilon: jax.Array) -> jax.Array:
+    """PPO's clipped surrogate objective as a loss over a minibatch [B] (Schulman et al. 2017, eq. 7):
+
+        r_i = exp(log pi(a_i|s_i) - log pi_old(a_i|s_i))
+        L   = -1/B sum_i min(r_i A_i, clip(r_i, 1 - eps, 1 + eps) A_i)
+
+    ``advantages`` carry no gradient (the caller normalises them per minibatch where it wants that).
+    """
+    chex.assert_rank([log_ratio, advantages], 1)
+    chex.assert_equal_shape([log_ratio, advantages])
+    chex.assert_rank(clip_epsilon, 0)
+    advantages = jax.lax.stop_gradient(advantages)
+    ratio = jnp.exp(log_ratio)
+    clipped = jnp.clip(ratio, 1.0 - clip_epsilon, 1.0 + clip_epsilon)
+    return -jnp.mean(jnp.minimum(ratio * advantages, clipped * advantages))
+
+
+def ppo_value_loss(values: jax.Array, old_values: jax.Array, returns: jax.Array,
+                   clip_epsilon: jax.Array | None) -> jax.Array:
+    """The value function's loss over a minibatch [B], optionally clipped around the rollout's values (the
+    baselines ppo2 form, as CleanRL's ``clip_vloss`` and OmniSafe's):
+
+        unclipped:  L = 1/2 1/B sum_i (V_i - R_i)^2
+        clipped:    L = 1/2 1/B sum_i max((V_i - R_i)^2, (V_old,i + clip(V_i - V_old,i, -eps, eps) - R_i)^2)
+
+    ``clip_epsilon`` None gives the unclipped loss; ``old_values`` and ``returns`` carry no gradient.
+    """
+    chex.assert_rank([values, old_values, returns], 1)
+    chex.assert_equal_shape([values, old_values, returns])
+    old_values, returns = jax.lax.stop_gradient(old_values), jax.lax.stop_gradient(returns)
+    squared = jnp.square(values - returns)
+    if clip_epsilon is not None:
+        clipped = old_values + jnp.clip(values - old_values, -clip_epsilon, clip_epsilon)
+        squared = jnp.maximum(squared, jnp.square(clipped - returns))
+    return 0.5 * jnp.mean(squared)
