@@ -110,3 +110,45 @@ def test_running_stats_merge_equals_the_statistics_of_the_whole():
     np.testing.assert_allclose(np.mean(np.asarray(z), 0), 0.0, atol=1e-4)
     np.testing.assert_allclose(np.std(np.asarray(z), 0), 1.0, rtol=1e-3)
     assert float(jnp.max(jnp.abs(normalize(folded, jnp.full((1, 4), 1e6))))) == 10.0
+
+
+def test_gaussian_log_prob_and_entropy_match_scipy():
+    from scipy import stats
+
+    from spgjax.agents.ppo import gaussian_entropy, gaussian_log_prob
+
+    a, mean, log_std = np.array([[0.3, -1.2]]), np.array([[0.0, -1.0]]), np.array([[-0.5, 0.2]])
+    want = stats.norm.logpdf(a, mean, np.exp(log_std)).sum(-1)
+    np.testing.assert_allclose(gaussian_log_prob(jnp.asarray(a), jnp.asarray(mean), jnp.asarray(log_std)), want,
+                               rtol=1e-5)
+    np.testing.assert_allclose(gaussian_entropy(jnp.asarray(log_std)), stats.norm.entropy(0, np.exp(log_std)).sum(-1),
+                               rtol=1e-5)
+
+
+def test_ppo_learns_a_contextual_bandit():
+    """One-step episodes: the state is +-1 and the reward -(a - s/2)^2, so the best action is s/2. A few dozen
+    rollouts of PPO's update move the deterministic policy there, for both states."""
+    from spgjax.agents.ppo import PPOHyper, Rollout, make_ppo
+
+    ppo = make_ppo(1, 1, policy_hidden=(16,), value_hidden=(16,), epochs=4, minibatches=4)
+    hyper = PPOHyper(learning_rate=3e-3, entropy_coef=0.0)
+    state = ppo.init(jax.random.key(0), hyper)
+    steps, envs = 4, 32
+
+    @jax.jit
+    def iteration(state, key):
+        obs_key, act_key, learn_key = jax.random.split(key, 3)
+        obs = jnp.where(jax.random.bernoulli(obs_key, 0.5, (steps, envs, 1)), 1.0, -1.0)
+        action, log_prob, value = jax.vmap(ppo.sample, in_axes=(None, 0, 0))(state, obs, jax.random.split(act_key, steps))
+        reward = -jnp.square(jnp.clip(action[..., 0], -1, 1) - obs[..., 0] / 2)
+        ones = jnp.ones((steps, envs))
+        rollout = Rollout(obs=obs, action=action, log_prob=log_prob, value=value, next_value=0 * ones, reward=reward,
+                          terminated=ones, truncated=0 * ones)
+        return ppo.learn(state, rollout, hyper, learn_key)
+
+    for key in jax.random.split(jax.random.key(1), 100):
+        state, metrics = iteration(state, key)
+    greedy = ppo.act(state, jnp.array([[1.0], [-1.0]]))[:, 0]
+    np.testing.assert_allclose(greedy, [0.5, -0.5], atol=0.05)
+    assert float(state.obs_stats.count) == 100 * steps * envs and int(state.num_updates) == 100 * 4 * 4
+    assert {"policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"} <= set(metrics)
