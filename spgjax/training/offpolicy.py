@@ -27,6 +27,7 @@ from spgjax.ops import any_across
 from spgjax.registry import make_agent
 from spgjax.replay import ReplayBuffer, ReplayState, Transition, prioritised_replay, uniform_replay
 from spgjax.search import linear_schedule
+from spgjax.training.evaluation import EvalResult, make_evaluate
 
 
 @struct.dataclass
@@ -54,15 +55,6 @@ class ChunkMetrics:
     agent: dict  # name -> the weighted mean over the chunk of the agent's Metric (nan where never computed)
     nonfinite: dict  # name -> 1.0 where that metric was computed in this chunk and its mean is not finite
     finite: jax.Array  # 1.0 if every float of the agent state is finite at the chunk's end (the NaN guard)
-
-
-class EvalResult(NamedTuple):
-    returns: jax.Array  # [episodes]
-    mean: jax.Array
-    max: jax.Array
-    std: jax.Array
-    costs: jax.Array  # [episodes]: the cost indicator summed over each episode (zeros for envs without costs)
-    cost_mean: jax.Array
 
 
 class Trainer(NamedTuple):
@@ -233,25 +225,10 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         new_state = state.replace(agent=agent, replay=replay_state, env=env_state, key=key, env_steps=env_steps)
         return new_state, out
 
-    def evaluate(agent, key: jax.Array, episodes: int) -> EvalResult:
-        """The agent's deterministic policy (``act`` without a key, then ``correct`` where the agent has it) on
-        ``episodes`` vectorised test episodes of episode_length steps."""
-        eval_state = env.reset(key, episodes)
-
-        def body(carry, _):
-            env_state, alive, total, total_cost = carry
-            action, _ = executed(agent, env_state.core.obs, agent_fns.act(agent, env_state.core.obs)[0])
-            core = jax.vmap(env.env.step)(env_state.core, action)
-            # where, not alive * reward: an env stepped past its end may give nan or inf, and 0 * nan is nan.
-            total = total + jnp.where(alive > 0, core.reward, 0.0)
-            total_cost = total_cost + jnp.where(alive > 0, env.step_cost(core), 0.0)
-            alive = alive * (1.0 - core.done)
-            return (env_state.replace(core=core), alive, total, total_cost), None
-
-        init = (eval_state, jnp.ones(episodes), jnp.zeros(episodes), jnp.zeros(episodes))
-        (_, _, returns, costs), _ = jax.lax.scan(body, init, None, length=config.episode_length)
-        return EvalResult(returns=returns, mean=jnp.mean(returns), max=jnp.max(returns), std=jnp.std(returns),
-                          costs=costs, cost_mean=jnp.mean(costs))
+    # The agent's deterministic policy as the env receives it: ``act`` without a key, then ``correct`` where
+    # the agent has it.
+    evaluate = make_evaluate(env, config.episode_length,
+                             lambda agent, obs: executed(agent, obs, agent_fns.act(agent, obs)[0])[0])
 
     def chunk_of(env_steps: int):
         """A chunk of ``env_steps`` environment steps (a multiple of num_envs) and its evaluation: the last
