@@ -5,9 +5,10 @@
 # of every stage folder (metrics.csv, summary.json, config.json, timing.json) are then copied to OUT with
 # the chain's report; the checkpoints stay behind (they hold the replay buffers, too large to come back).
 # Usage: bash experiments/bounded_transfer_gpu.sh OUT SECONDS S0 S1 S2 [bounded_transfer.py args...]
+# WORK (default /tmp/btl-chain) is where the stages run: two chains side by side in one call need two.
 set -u
 out=$1; limit=$2; s0=$3; s1=$4; s2=$5; shift 5
-work=/tmp/btl-chain
+work=${WORK:-/tmp/btl-chain}
 start=$(date +%s)
 export XLA_PYTHON_CLIENT_PREALLOCATE=false
 python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
