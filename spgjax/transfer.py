@@ -102,7 +102,8 @@ def saturation_warning(config: TrainConfig) -> str | None:
         return None
     return (f"--init-from {config.init_from!r}: its actor ended saturated ({fraction:.0%} of action elements beyond "
             f"|a| > 0.99 at step {step:,}, mean over seeds); tanh's gradient there is zero, so this run's actor "
-            f"loss will barely move it (train the source at a smaller --actor-lr)")
+            f"loss will barely move it (a smaller --actor-lr only delays this; train the source with "
+            f"--actor-preactivation-penalty, e.g. 0.1)")
 
 
 def _item(source: str, step: int) -> str:

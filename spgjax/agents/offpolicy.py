@@ -38,9 +38,9 @@ class AgentState:
 # actor_loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context)
 #   -> (loss, values): values a dict of the scalars named in AlgoSpec.actor_metrics (SPG's search: the
 #   fraction of rows it improved, "improved"; every loss: "saturated", ops.saturated_fraction of mu(s) on the
-#   batch), logged weighted by whether the actor was updated. critic_params is the critic after this update's critic step (DDPG and TD3
-#   differentiate through it); search_critic_params is the critic before it (SPG's Alg. 5 runs the search,
-#   line 13, before the critic step, line 16). context: what an algorithm built on this update passes to its
+#   batch), logged weighted by whether the actor was updated. critic_params is the critic after this update's
+#   critic step (DDPG and TD3 differentiate through it); search_critic_params is the critic before it (SPG's
+#   Alg. 5 runs the search, line 13, before the critic step, line 16). context: what an algorithm built on this update passes to its
 #   own actor loss (the Lagrangian methods: the cost critic and the multiplier); None otherwise.
 ActorLoss = Callable[..., tuple[jax.Array, dict[str, jax.Array]]]
 
@@ -52,7 +52,7 @@ class AlgoSpec(NamedTuple):
     actor_loss: ActorLoss
     target_smoothing: bool  # TD3's noise on the target action
     policy_delay: int
-    actor_metrics: tuple[str, ...] = ("saturated",)  # the names of the values the actor loss returns beside its loss
+    actor_metrics: tuple[str, ...] = ("saturated",)  # the names of the values the actor loss returns besides
     # Critic updates before the actor's first (Bounded Transfer Learning's stage 1 lets the cost critic fit
     # before Safe-SPG's search consults it). The critic's target follows it at every one of them.
     actor_warmup: int = 0
@@ -162,12 +162,14 @@ def make_spec(config: TrainConfig, networks: Networks) -> AlgoSpec:
         # for s at s' (Q'(s', a*(s))) and left the actor target unused.
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
                               unroll=config.search_unroll)
-        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, actor_metrics=("improved", "saturated"))
+        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay,
+                        actor_metrics=("improved", "saturated"))
     if algo in ("spg-td3", "spgr-td3"):
         loss = spg_actor_loss(networks, config.spg_samples, rounds, config.search_critic,
                               regularised=algo == "spgr-td3", normalizer=config.spgr_normalizer,
                               unroll=config.search_unroll)
-        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay, actor_metrics=("improved", "saturated"))
+        return AlgoSpec(algo, loss, target_smoothing=smoothing, policy_delay=delay,
+                        actor_metrics=("improved", "saturated"))
     raise ValueError(f"unknown algo {algo!r}")
 
 

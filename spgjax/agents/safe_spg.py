@@ -32,8 +32,8 @@ from flax import struct
 from spgjax import ops
 from spgjax.agents.base import Agent, ReadsThrough
 from spgjax.agents.cost_critic import CostCriticState, make_cost_critic
-from spgjax.agents.offpolicy import (AgentState, AlgoSpec, actor_outputs, gaussian_act, init_agent, make_update, spgr_loss,
-                                     state_scorer, target_action)
+from spgjax.agents.offpolicy import (AgentState, AlgoSpec, actor_outputs, gaussian_act, init_agent, make_update,
+                                     spgr_loss, state_scorer, target_action)
 from spgjax.config import TrainConfig
 from spgjax.networks import Networks, make_networks
 from spgjax.replay import Transition
