@@ -75,11 +75,18 @@ def final_figures(members: list[dict]) -> dict | None:
         limit = _limit(members)
         figures.update(cost_mean=float(np.mean(costs)), cost_ci=bootstrap_ci(costs),
                        within=float(np.mean([c <= limit for p in per_seed for c in p["costs"]])))
-    fps = [float(row["fps"]) for r in members for row in r["rows"] if row.get("fps")]
-    if fps:
-        figures["fps_per_seed"] = float(np.median(fps))
-        figures["fps_total"] = float(np.median(fps)) * len(per_seed)
+    figures.update(_speed(members, len(per_seed)))
     return figures
+
+
+def _speed(members: list[dict], seeds: int, up_to: int | None = None) -> dict:
+    """steps/s per seed (the median over the group's logged chunks, up to step ``up_to`` where given) and for
+    all ``seeds`` together; empty where no chunk logged fps."""
+    fps = [float(row["fps"]) for r in members for row in r["rows"]
+           if row.get("fps") and (up_to is None or int(row["step"]) <= up_to)]
+    if not fps:
+        return {}
+    return dict(fps_per_seed=float(np.median(fps)), fps_total=float(np.median(fps)) * seeds)
 
 
 def _seed_values(members: list[dict], column: str, step: int) -> list[float]:
@@ -115,10 +122,7 @@ def step_figures(members: list[dict], step: int) -> dict | None:
         limit = _limit(members)
         figures.update(cost_mean=float(np.mean(costs)), cost_ci=bootstrap_ci(costs),
                        within=float(np.mean([c <= limit for c in costs])))
-    fps = [float(row["fps"]) for r in members for row in r["rows"] if row.get("fps") and int(row["step"]) <= step]
-    if fps:
-        figures["fps_per_seed"] = float(np.median(fps))
-        figures["fps_total"] = float(np.median(fps)) * len(means)
+    figures.update(_speed(members, len(means), up_to=step))
     return figures
 
 
