@@ -112,7 +112,15 @@ class Checkpointer:
             # The manager knows an item's metadata only after it saved or restored one; the item's own folder
             # ("default", the manager's single item) always has it.
             item = os.path.join(self._directory, str(int(step)), "default")
-            node = self._ocp.StandardCheckpointer().metadata(item)
+            # The item folder has no _CHECKPOINT_METADATA of its own (the step folder has it), which orbax logs as
+            # a warning on every call although the tree's metadata is there: not the user's concern.
+            absl = logging.getLogger("absl")
+            level = absl.level
+            absl.setLevel(logging.ERROR)
+            try:
+                node = self._ocp.StandardCheckpointer().metadata(item)
+            finally:
+                absl.setLevel(level)
             node = getattr(node, "item_metadata", node)
             node = getattr(node, "tree", node)  # a dict of dicts by field name
             for name in path:

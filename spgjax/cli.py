@@ -15,7 +15,7 @@ import types
 import typing
 from typing import Any
 
-from spgjax.config import ALGO_DEFAULTS, BACKENDS, COST_SIGNALS, ENVS, HParams, TrainConfig
+from spgjax.config import ALGO_DEFAULTS, BACKENDS, COST_SIGNALS, ENV_DEFAULTS, ENVS, HParams, TrainConfig
 from spgjax.registry import ALGORITHMS
 
 # Fields whose valid values are listed in --help (the Literal fields list theirs in the metavar).
@@ -82,6 +82,8 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, title: str) 
         else:
             kwargs.update(type=hint, metavar=hint.__name__.upper())
         per_algo = [f"{a}: {d[field.name]}" for a, d in ALGO_DEFAULTS.items() if field.name in d]
+        per_algo += [f"{a} on {e}: {d[field.name]}" for a, envs in ENV_DEFAULTS.items() for e, d in envs.items()
+                     if field.name in d]
         choices = CHOICES.get(field.name)
         if choices:
             kwargs.update(metavar="NAME")

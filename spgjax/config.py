@@ -17,7 +17,7 @@ import dataclasses
 import math
 from typing import Any, Literal
 
-from spgjax.registry import ALGORITHMS, ALGOS, REGISTRY
+from spgjax.registry import ALGORITHMS, ALGOS, REGISTRY, defaults_for
 
 # Kept here (not derived from brax's registry) so that bad input is rejected without importing brax.
 BRAX_ENVS: tuple[str, ...] = (
@@ -69,9 +69,9 @@ class HParams:
     """Traced hyperparameters (vmappable: one compiled program serves any values)."""
 
     actor_lr: float = 1e-4
-    """Adam learning rate of the actor."""
+    """Adam learning rate of the actor (PPO: of the policy)."""
     critic_lr: float = 1e-4
-    """Adam learning rate of the critic(s)."""
+    """Adam learning rate of the critic(s) (PPO: of the value network)."""
     gamma: float = 0.99
     """Discount factor of the TD target."""
     tau: float = 0.005
@@ -120,6 +120,20 @@ class HParams:
     """Safe-SPG: kappa at the end of its decay (thesis 7.4.2: 0.5)."""
     kappa_decay_steps: float = 0.0
     """Safe-SPG: gradient updates over which kappa falls to --kappa-end (0: the run's number of gradient updates, "through the course of training", thesis 7.4.2)."""
+    gae_lambda: float = 0.95
+    """PPO: lambda of generalised advantage estimation (Brax and OmniSafe: 0.95)."""
+    ppo_clip: float = 0.2
+    """PPO: epsilon of the clipped surrogate, and of the value clip with --ppo-value-clip (OmniSafe: 0.2; Brax's locomotion settings: 0.3)."""
+    value_coef: float = 0.5
+    """PPO: weight of the value loss, 1/2 mean (V - R)^2, beside the surrogate (Brax: 0.5)."""
+    entropy_coef: float = 0.0
+    """PPO: weight of the policy's entropy bonus (OmniSafe: 0; Brax: 1e-3 on halfcheetah, 1e-2 on ant)."""
+    max_grad_norm: float = 0.0
+    """PPO: each network's gradient is clipped to this global norm before Adam (OmniSafe: 40); 0 clips nothing (Brax's locomotion settings)."""
+    target_kl: float = 0.0
+    """PPO: once an epoch ends with the mean approximate KL(old || new) of its minibatches above this, the rollout's remaining epochs are skipped (OmniSafe's kl_early_stop: 0.02); 0 runs every epoch (Brax)."""
+    reward_scale: float = 1.0
+    """PPO: the rewards are multiplied by this before GAE (Brax's reward_scaling: 10 on ant, 1 on halfcheetah); logged returns are unscaled."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,6 +238,20 @@ class TrainConfig:
     """A finished run's folder to start from: the networks named by --init-parts (and their targets) are taken from its final checkpoint, with fresh optimiser states and an empty replay buffer (Bounded Transfer Learning's stages, thesis 5.4.2.2; spgjax/transfer.py)."""
     init_parts: str = "actor,critic"
     """With --init-from: the parts taken from it, a comma-separated list of actor, critic, cost_critic."""
+    unroll_length: int = 5
+    """PPO: steps of every env in one unroll; GAE runs over each unroll and bootstraps at its end from V(s') (Brax: 5 on ant, 20 on halfcheetah)."""
+    unrolls_per_update: int = 1
+    """PPO: unrolls collected one after another before each update, so that an update learns from num_envs x unroll_length x this steps (Brax's batch_size x num_minibatches trajectories: 16 unrolls of 4096 envs on ant, 8 of 2048 on halfcheetah)."""
+    ppo_epochs: int = 4
+    """PPO: passes over each update's rollout (Brax's num_updates_per_batch: 4 on ant, 8 on halfcheetah; OmniSafe's update_iters: 40, cut short by --target-kl)."""
+    ppo_minibatches: int = 32
+    """PPO: shuffled minibatches per pass; the rollout's steps must be a multiple of it (Brax: 32)."""
+    ppo_value_clip: bool = False
+    """PPO: clip the value loss around the rollout's values at --ppo-clip (baselines' ppo2 form; off in Brax and OmniSafe)."""
+    normalize_obs: bool = True
+    """PPO: running observation normalisation, its statistics kept in the training state and the checkpoint (Brax, OmniSafe: on)."""
+    anneal_lr: bool = False
+    """PPO: the actor's learning rate falls linearly to 0 over the run (OmniSafe's linear_lr_decay: on for PointGoal; Brax's locomotion settings: off)."""
     checkpoint_every: int | None = None
     """Environment steps between checkpoints, a multiple of --eval-every (default: every tenth of the run rounded to whole chunks, and after any chunk that ends 10 minutes or more after the last checkpoint; 0: only at the end). Ctrl-C or SIGTERM also saves one at the end of the current chunk."""
 
@@ -256,9 +284,21 @@ class TrainConfig:
         return self.checkpoint_every // self.eval_every if self.checkpoint_every else None
 
     @property
+    def on_policy(self) -> bool:
+        """Whether the algorithm trains in the on-policy loop (rollouts, no replay: training/onpolicy.py)."""
+        return REGISTRY[self.algo].family == "on-policy"
+
+    @property
+    def rollout_steps(self) -> int:
+        """On-policy: env steps that one update learns from, num_envs x unroll_length x unrolls_per_update."""
+        return self.num_envs * self.unroll_length * self.unrolls_per_update
+
+    @property
     def total_updates(self) -> int:
         """Gradient (critic) updates in the whole run: updates_per_iter in every iteration that ends at or past
-        the warm-up (iteration i, 1-based, ends at i * num_envs environment steps)."""
+        the warm-up (iteration i, 1-based, ends at i * num_envs environment steps). On-policy: the rollouts."""
+        if self.on_policy:
+            return self.steps // self.rollout_steps
         iterations = self.steps // self.num_envs
         first_trained = max(1, -(-self.warmup_steps // self.num_envs))
         return max(0, iterations - first_trained + 1) * self.updates_per_iter
@@ -326,27 +366,53 @@ class TrainConfig:
         if self.critic_action_layer > len(self.critic_hidden):
             raise ConfigError(f"--critic-action-layer {self.critic_action_layer} is past the critic's "
                               f"{len(self.critic_hidden)} hidden layers; valid: 0..{len(self.critic_hidden)}")
+        if self.checkpoint_every and self.checkpoint_every % self.eval_every:
+            raise ConfigError(f"--checkpoint-every {self.checkpoint_every} must be a multiple of --eval-every "
+                              f"{self.eval_every} (checkpoints are taken between chunks); valid: for example "
+                              f"{_multiple(self.checkpoint_every, self.eval_every)}, or 0 for none but the last")
+        return self._validate_on_policy() if self.on_policy else self._validate_off_policy()
+
+    def _validate_on_policy(self) -> "TrainConfig":
+        for name in ("unroll_length", "unrolls_per_update", "ppo_epochs", "ppo_minibatches"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"--{_flag(name)} must be a positive integer, got {getattr(self, name)}")
+        rollout = self.rollout_steps
+        shape = (f"num_envs {self.num_envs} x unroll_length {self.unroll_length} x unrolls_per_update "
+                 f"{self.unrolls_per_update} = {rollout}")
+        if rollout % self.ppo_minibatches:
+            raise ConfigError(f"--ppo-minibatches {self.ppo_minibatches} must divide an update's rollout of {shape} "
+                              f"steps")
+        for name in ("steps", "eval_every"):
+            if getattr(self, name) % rollout:
+                raise ConfigError(f"--{_flag(name)} {getattr(self, name)} must be a multiple of an update's rollout "
+                                  f"({shape} env steps); valid: for example {_multiple(getattr(self, name), rollout)}")
+        if self.algo == "ppo-lag" and self.cost_signal != "indicator":
+            raise ConfigError(f"--algo ppo-lag learns from the cost indicator only, not --cost-signal {self.cost_signal}")
+        # Off-policy settings that an on-policy run would silently ignore, when they ask for something.
+        for name, asked in (("per", self.per), ("init_from", self.init_from is not None),
+                            ("actor_warmup_updates", self.actor_warmup_updates > 0)):
+            if asked:
+                raise ConfigError(f"--{_flag(name)} applies to the off-policy algorithms, not --algo {self.algo}")
+        return self
+
+    def _validate_off_policy(self) -> "TrainConfig":
         if self.per and not (0 <= self.per_alpha <= 1 and 0 <= self.per_beta_start <= 1 and self.per_beta_steps >= 0):
             raise ConfigError(f"prioritised replay needs --per-alpha and --per-beta-start in [0, 1] and --per-beta-steps "
                               f">= 0, got {self.per_alpha}, {self.per_beta_start}, {self.per_beta_steps}")
         if self.search == "chunked" and self.spg_samples % self.search_rounds:
             raise ConfigError(f"--spg-samples {self.spg_samples} must be a multiple of --search-rounds "
                               f"{self.search_rounds} for the chunked search")
-        if not (self.updates_per_step > 0 and math.isfinite(self.updates_per_step)):
-            raise ConfigError(f"--updates-per-step must be positive, got {self.updates_per_step}")
-        if abs(self.num_envs * self.updates_per_step - self.updates_per_iter) > 1e-9 or self.updates_per_iter < 1:
-            raise ConfigError(f"--num-envs {self.num_envs} x --updates-per-step {self.updates_per_step} must be a "
-                              "whole number of updates per iteration (>= 1)")
         if self.eval_every % self.num_envs:
             raise ConfigError(f"--eval-every {self.eval_every} must be a multiple of --num-envs {self.num_envs}; "
                               f"valid: for example {_multiple(self.eval_every, self.num_envs)}")
         if self.steps % self.num_envs:
             raise ConfigError(f"--steps {self.steps} must be a multiple of --num-envs {self.num_envs} (each iteration "
                               f"steps every env once); valid: for example {_multiple(self.steps, self.num_envs)}")
-        if self.checkpoint_every and self.checkpoint_every % self.eval_every:
-            raise ConfigError(f"--checkpoint-every {self.checkpoint_every} must be a multiple of --eval-every "
-                              f"{self.eval_every} (checkpoints are taken between chunks); valid: for example "
-                              f"{_multiple(self.checkpoint_every, self.eval_every)}, or 0 for none but the last")
+        if not (self.updates_per_step > 0 and math.isfinite(self.updates_per_step)):
+            raise ConfigError(f"--updates-per-step must be positive, got {self.updates_per_step}")
+        if abs(self.num_envs * self.updates_per_step - self.updates_per_iter) > 1e-9 or self.updates_per_iter < 1:
+            raise ConfigError(f"--num-envs {self.num_envs} x --updates-per-step {self.updates_per_step} must be a "
+                              "whole number of updates per iteration (>= 1)")
         if self.batch_size > self.replay_capacity:
             raise ConfigError(f"--batch-size {self.batch_size} is larger than the replay buffer "
                               f"({self.replay_capacity} transitions); valid: at most {self.replay_capacity}")
@@ -390,6 +456,14 @@ def validate_hparams(hp: HParams) -> HParams:
     for name in ("sigma2_decay_steps", "expl_decay_steps", "kappa_decay_steps"):
         if not getattr(hp, name) >= 0:
             raise ConfigError(f"--{_flag(name)} must be >= 0 (0: the length of the run), got {getattr(hp, name)}")
+    if not 0 <= hp.gae_lambda <= 1:
+        raise ConfigError(f"--gae-lambda must be in [0, 1], got {hp.gae_lambda}")
+    for name in ("ppo_clip", "reward_scale"):
+        if not getattr(hp, name) > 0:
+            raise ConfigError(f"--{_flag(name)} must be positive, got {getattr(hp, name)}")
+    for name in ("value_coef", "entropy_coef", "max_grad_norm", "target_kl"):
+        if not getattr(hp, name) >= 0:
+            raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(hp, name)}")
     for name in ("expl_noise", "expl_noise_end", "target_noise", "target_noise_clip"):
         if getattr(hp, name) is not None and getattr(hp, name) < 0:
             raise ConfigError(f"--{_flag(name)} must be >= 0, got {getattr(hp, name)}")
@@ -413,6 +487,9 @@ def short_warmup(train: TrainConfig) -> int:
 
 # Per-algorithm defaults (spgjax/registry.py, with their sources), applied under anything the user sets.
 ALGO_DEFAULTS: dict[str, dict[str, Any]] = {a.name: dict(a.defaults) for a in ALGORITHMS}
+# The per-env ones over them: algorithm -> env -> settings (--help lists them beside ALGO_DEFAULTS').
+ENV_DEFAULTS: dict[str, dict[str, dict[str, Any]]] = {a.name: {e: dict(d) for e, d in a.env_defaults.items()}
+                                                      for a in ALGORITHMS if a.env_defaults}
 
 TRAIN_FIELDS = tuple(f.name for f in dataclasses.fields(TrainConfig))
 HPARAM_FIELDS = tuple(f.name for f in dataclasses.fields(HParams))
@@ -453,7 +530,8 @@ def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None,
     if algo not in ALGOS:
         raise ConfigError(f"unknown --algo {algo!r}; valid: {', '.join(ALGOS)}")
     given = {k: v for k, v in overrides.items() if v is not None}
-    merged = {**ALGO_DEFAULTS[algo], **preset, **given}
+    env = given.get("env") or preset.get("env") or TrainConfig.env
+    merged = {**defaults_for(algo, env), **preset, **given}
     unknown = set(merged) - set(TRAIN_FIELDS) - set(HPARAM_FIELDS)
     if unknown:
         raise ConfigError(f"unknown settings {sorted(unknown)}")
@@ -462,7 +540,7 @@ def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None,
             merged[key] = tuple(int(h) for h in merged[key])
     train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS})
     sizes_valid = train.num_envs > 0 and train.steps > 0 and train.batch_size > 0  # else validate() says which
-    if "warmup_steps" not in given and sizes_valid and train.warmup_steps >= train.batch_size \
+    if "warmup_steps" not in given and sizes_valid and not train.on_policy and train.warmup_steps >= train.batch_size \
             and train.total_updates < 1:
         # The warm-up of a table or an algorithm's default (10,000-50,000 steps, set for runs of a million)
         # would leave a short run without a single update: it is shortened, and the caller says so. One given

@@ -17,12 +17,14 @@ from typing import Any, Callable, Literal, Mapping
 class Algorithm:
     name: str
     summary: str  # one line for --help: what it is and where the thesis has it
-    family: Literal["off-policy"]  # which training loop runs it
+    family: Literal["off-policy", "on-policy"]  # which training loop runs it (training/offpolicy.py, onpolicy.py)
     factory: str  # "module:function" of its agent factory, (config, env, seed_axis) -> Agent
     # Settings applied under anything the user sets explicitly (config.resolve), with their sources commented.
     defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     needs_cost: bool = False  # it learns from the env's costs (a constrained env only)
     deterministic_actor: bool = True  # an actor mu(s) whose actions a Safety Layer can correct (--safety-layer)
+    # Per-env settings over ``defaults`` (and under a preset and anything the user sets): env name -> settings.
+    env_defaults: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
 
 
 _OFF_POLICY = "spgjax.agents.offpolicy:make_agent"
@@ -75,8 +77,56 @@ ALGORITHMS += (
                   policy_delay=1, target_smoothing=False, batch_size=64, actor_lr=1e-3, critic_lr=1e-4,
                   spg_samples=16, sigma2_start=1.0, cost_gamma=0.4, safe_delta1=0.05), needs_cost=True),
 )
+
+# PPO's defaults: Brax's published PPO settings for its locomotion envs (its training notebook), ant's as the
+# algorithm's own: policy 4 x 32, value 5 x 256, 4096 envs, unrolls of 5 steps, an update every 16 unrolls
+# (Brax's batch_size 2048 x num_minibatches 32 trajectories), 4 epochs of 32 minibatches, gamma 0.97, Adam 3e-4,
+# entropy 1e-2, clip 0.3, reward scaling 10, observation normalisation, no gradient clipping or lr annealing.
+# Run lengths are Brax's rounding of its 50M steps: ceil(50M / ((num_evals - 1) x steps per update)) updates
+# between evaluations (ant: 17 of 327,680 steps, 9 evaluations, 50,135,040 steps). Brax's PPO differs in two
+# ways that are not settings: its actions are tanh-squashed (spgjax clips, agents/ppo.py says why) and its
+# hidden layers are swish (spgjax: tanh, OmniSafe's and CleanRL's).
+_PPO_ROLLOUT = 4096 * 5 * 16
+_PPO = dict(actor_hidden=(32,) * 4, critic_hidden=(256,) * 5, num_envs=4096, unroll_length=5, unrolls_per_update=16,
+            ppo_epochs=4, ppo_minibatches=32, gamma=0.97, actor_lr=3e-4, critic_lr=3e-4, entropy_coef=1e-2,
+            ppo_clip=0.3, reward_scale=10.0, max_grad_norm=0.0, target_kl=0.0, normalize_obs=True, anneal_lr=False,
+            eval_every=17 * _PPO_ROLLOUT, steps=153 * _PPO_ROLLOUT)
+# halfcheetah (Brax): 2048 envs, unrolls of 20, batch 512 x 32 minibatches (8 unrolls), 8 epochs, gamma 0.95,
+# entropy 1e-3, reward scaling 1; 20 evaluations: 9 updates of 327,680 steps between them, 171 in all.
+_PPO_HALFCHEETAH = dict(num_envs=2048, unroll_length=20, unrolls_per_update=8, ppo_epochs=8, gamma=0.95,
+                        entropy_coef=1e-3, reward_scale=1.0, eval_every=9 * 327_680, steps=171 * 327_680)
+# PointGoal (OmniSafe's PPO and PPOLag on Safety-Gymnasium): 64-64 tanh networks, Adam 3e-4 for each, gamma 0.99,
+# GAE 0.95, clip 0.2, no entropy bonus, gradient norm 40, 40 epochs cut short at KL 0.02, linear decay of the
+# actor's rate, about 10M steps. OmniSafe learns from 20,000 steps per update in minibatches of 64, which do not
+# divide: spgjax takes 32 envs x 640 steps = 20,480 (320 minibatches of 64), 489 updates (10,014,720 steps),
+# evaluated after every update (the thesis evaluates its safety runs every 10,000 steps).
+_PPO_POINTGOAL = dict(actor_hidden=(64, 64), critic_hidden=(64, 64), num_envs=32, unroll_length=640,
+                      unrolls_per_update=1, ppo_epochs=40, ppo_minibatches=320, gamma=0.99, gae_lambda=0.95,
+                      actor_lr=3e-4, critic_lr=3e-4, entropy_coef=0.0, ppo_clip=0.2, reward_scale=1.0,
+                      max_grad_norm=40.0, target_kl=0.02, anneal_lr=True, eval_every=20_480, steps=489 * 20_480)
+ALGORITHMS += (
+    Algorithm("ppo", "PPO (thesis 3.1.2, the on-policy reference of Table 7.7)", "on-policy",
+              "spgjax.agents.ppo:make_agent", _PPO, deterministic_actor=False,
+              env_defaults={"halfcheetah": _PPO_HALFCHEETAH, "pointgoal0": _PPO_POINTGOAL,
+                            "pointgoal1": _PPO_POINTGOAL, "pointgoal2": _PPO_POINTGOAL}),
+)
+ALGORITHMS += (
+    # PPO-Lag (OmniSafe's PPOLag; not in the thesis): PPO's settings with a cost value function and a Lagrange
+    # multiplier from lambda_init 0.001, stepped by Adam at 0.035 once per update (OmniSafe's PPOLag), the cost
+    # value network at Adam 3e-4 as OmniSafe's critics.
+    Algorithm("ppo-lag", "PPO-Lag (PPO with a cost value function and a Lagrange multiplier; OmniSafe)", "on-policy",
+              "spgjax.agents.ppo:make_agent", dict(_PPO, lambda_init=0.001, lambda_lr=0.035, cost_critic_lr=3e-4),
+              needs_cost=True, deterministic_actor=False,
+              env_defaults={env: _PPO_POINTGOAL for env in ("pointgoal0", "pointgoal1", "pointgoal2")}),
+)
 REGISTRY: dict[str, Algorithm] = {a.name: a for a in ALGORITHMS}
 ALGOS: tuple[str, ...] = tuple(REGISTRY)
+
+
+def defaults_for(name: str, env: str) -> dict[str, Any]:
+    """Algorithm ``name``'s defaults on ``env``: its own, under its per-env ones."""
+    algorithm = REGISTRY[name]
+    return {**algorithm.defaults, **algorithm.env_defaults.get(env, {})}
 
 
 def agent_factory(name: str) -> Callable[..., Any]:

@@ -422,7 +422,11 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
 
     from spgjax.checkpoint import Checkpointer
     from spgjax.sharding import gather, put_seeds, seed_device_count, seed_mesh, sweep_functions
-    from spgjax.training.offpolicy import check_seeds_in_step, make_train
+    from spgjax.training.offpolicy import check_seeds_in_step
+    if config.on_policy:
+        from spgjax.training.onpolicy import make_train
+    else:
+        from spgjax.training.offpolicy import make_train
     from spgjax.versions import drift_message
 
     cells = grid_cells(config, hparams, grid)
@@ -476,10 +480,15 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         f"{config.seeds} seed(s) x {config.num_envs} env(s)" + (f" x {len(cells)} grid cells" if grid else "")
         + f", {config.steps} steps, jax {jax.__version__} on "
         f"{jax.devices()[0].device_kind}" + (f" x {num_devices} (seeds sharded)" if mesh else ""))
-    replay_mib = replay_bytes(config, trainer.env.obs_size, trainer.env.action_size,
-                              len(trainer.env.constraint_names)) / 2**20 * len(cells)
-    log(f"spgjax: replay will allocate {replay_mib:.1f}"
-        f" MiB on {jax.devices()[0].platform} ({len(member_seeds)} x {config.replay_capacity} transitions)")
+    if config.on_policy:
+        log(f"spgjax: each update learns from {config.rollout_steps} env steps per seed ({config.num_envs} envs x "
+            f"{config.unroll_length} steps x {config.unrolls_per_update} unrolls), {config.ppo_epochs} epochs of "
+            f"{config.ppo_minibatches} minibatches")
+    else:
+        replay_mib = replay_bytes(config, trainer.env.obs_size, trainer.env.action_size,
+                                  len(trainer.env.constraint_names)) / 2**20 * len(cells)
+        log(f"spgjax: replay will allocate {replay_mib:.1f}"
+            f" MiB on {jax.devices()[0].platform} ({len(member_seeds)} x {config.replay_capacity} transitions)")
 
     checkpointer = Checkpointer(os.path.join(out, "checkpoints"))
     t_compile = time.perf_counter()

@@ -128,10 +128,11 @@ def test_gaussian_log_prob_and_entropy_match_scipy():
 def test_ppo_learns_a_contextual_bandit():
     """One-step episodes: the state is +-1 and the reward -(a - s/2)^2, so the best action is s/2. A few dozen
     rollouts of PPO's update move the deterministic policy there, for both states."""
-    from spgjax.agents.ppo import PPOHyper, Rollout, make_ppo
+    from spgjax.agents.ppo import Rollout, make_ppo
+    from spgjax.config import HParams
 
     ppo = make_ppo(1, 1, policy_hidden=(16,), value_hidden=(16,), epochs=4, minibatches=4)
-    hyper = PPOHyper(learning_rate=3e-3, entropy_coef=0.0)
+    hyper = HParams(actor_lr=3e-3, critic_lr=3e-3, entropy_coef=0.0, max_grad_norm=0.5)
     state = ppo.init(jax.random.key(0), hyper)
     steps, envs = 4, 32
 

@@ -60,39 +60,60 @@ def recent_episode_cost(multiplier: MultiplierState) -> jax.Array:
                      jnp.nan)
 
 
+def init_multiplier(hparams) -> MultiplierState:
+    """lambda at --lambda-init with Adam's state at --lambda-lr, and an empty ring of episode costs."""
+    value = jnp.asarray(hparams.lambda_init, jnp.float32)
+    return MultiplierState(value=value, opt_state=init_optimizer(value, hparams.lambda_lr),
+                           recent_costs=jnp.zeros((RECENT_EPISODES,), jnp.float32), episodes_seen=jnp.int32(0),
+                           integral=value, previous_cost=jnp.float32(0.0))
+
+
+def record_episodes(multiplier: MultiplierState, ended: jax.Array, episode_cost: jax.Array) -> MultiplierState:
+    """The ring with the costs of the episodes that ended (``ended`` [n] > 0) written in, in order. Where more
+    than RECENT_EPISODES end at once, the ring keeps RECENT_EPISODES of them."""
+    ended = ended > 0
+    slots = (multiplier.episodes_seen + jnp.cumsum(ended) - 1) % RECENT_EPISODES
+    slots = jnp.where(ended, slots, RECENT_EPISODES)  # envs whose episode did not end write out of range (dropped)
+    recent = multiplier.recent_costs.at[slots].set(episode_cost, mode="drop")
+    return multiplier.replace(recent_costs=recent,
+                              episodes_seen=multiplier.episodes_seen + jnp.sum(ended).astype(jnp.int32))
+
+
+def step_multiplier(multiplier: MultiplierState, episode_cost: jax.Array, cost_limit: jax.Array, take: jax.Array,
+                    new_cost: jax.Array, first_cost: jax.Array, method: str = "adam",
+                    gains: tuple = ()) -> MultiplierState:
+    """lambda moved by J_c = ``episode_cost`` where ``take``: one Adam step on -lambda (J_c - d), clamped at 0,
+    where J_c is finite; or, with ``method="pid"`` and ``gains`` (K_p, K_i, K_d), one update of the PID
+    controller. ``new_cost``: J_c changed since the last call (an episode ended), the PID's derivative's
+    reference is then moved to it; ``first_cost``: no J_c before this one (the derivative compares with itself)."""
+    if method == "pid":
+        previous = jnp.where(first_cost, episode_cost, multiplier.previous_cost)
+        value, integral = ops.pid_multiplier(multiplier.integral, previous, jnp.nan_to_num(episode_cost), cost_limit,
+                                             *gains)
+        return multiplier.replace(value=jnp.where(take, value, multiplier.value),
+                                  integral=jnp.where(take, integral, multiplier.integral),
+                                  previous_cost=jnp.where(new_cost, episode_cost, multiplier.previous_cost))
+    stepped, opt_state, _, _ = gradient_step(lambda value: (ops.multiplier_loss(value, jnp.nan_to_num(episode_cost),
+                                                                                cost_limit), None),
+                                             multiplier.value, multiplier.opt_state)
+    stepped = jnp.maximum(stepped, 0.0)
+    take = take & jnp.isfinite(episode_cost)
+    return multiplier.replace(value=jnp.where(take, stepped, multiplier.value),
+                              opt_state=jax.tree.map(lambda new, old: jnp.where(take, new, old), opt_state,
+                                                     multiplier.opt_state))
+
+
 def observe_episodes(multiplier: MultiplierState, episodes: EndedEpisodes, cost_limit: jax.Array,
                      step: jax.Array, method: str = "adam", gains: tuple = ()) -> MultiplierState:
     """Record the episodes that ended in this env step, then (where ``step`` and J_c exists) take one Adam step
     of lambda on -lambda (J_c - d), clamping at 0; or, with ``method="pid"`` and ``gains`` (K_p, K_i, K_d),
     where an episode ended in this step, one update of the PID controller."""
-    ended = episodes.ended > 0
     seen_before = multiplier.episodes_seen
-    slots = (multiplier.episodes_seen + jnp.cumsum(ended) - 1) % RECENT_EPISODES
-    # Envs whose episode did not end write out of range (dropped). Where more than RECENT_EPISODES end in one
-    # step, the ring keeps RECENT_EPISODES of them.
-    slots = jnp.where(ended, slots, RECENT_EPISODES)
-    recent = multiplier.recent_costs.at[slots].set(episodes.episode_cost, mode="drop")
-    multiplier = multiplier.replace(recent_costs=recent,
-                                    episodes_seen=multiplier.episodes_seen + jnp.sum(ended).astype(jnp.int32))
-    episode_cost = recent_episode_cost(multiplier)
-    if method == "pid":
-        any_ended = jnp.any(ended)
-        take = step & any_ended
-        # The derivative term compares with J_c as it was after the previous episode's end (none: no change).
-        previous = jnp.where(seen_before > 0, multiplier.previous_cost, episode_cost)
-        value, integral = ops.pid_multiplier(multiplier.integral, previous, jnp.nan_to_num(episode_cost), cost_limit,
-                                             *gains)
-        return multiplier.replace(value=jnp.where(take, value, multiplier.value),
-                                  integral=jnp.where(take, integral, multiplier.integral),
-                                  previous_cost=jnp.where(any_ended, episode_cost, multiplier.previous_cost))
-    stepped, opt_state, _, _ = gradient_step(lambda value: (ops.multiplier_loss(value, jnp.nan_to_num(episode_cost),
-                                                                                cost_limit), None),
-                                             multiplier.value, multiplier.opt_state)
-    stepped = jnp.maximum(stepped, 0.0)
-    take = step & jnp.isfinite(episode_cost)
-    return multiplier.replace(value=jnp.where(take, stepped, multiplier.value),
-                              opt_state=jax.tree.map(lambda new, old: jnp.where(take, new, old), opt_state,
-                                                     multiplier.opt_state))
+    multiplier = record_episodes(multiplier, episodes.ended, episodes.episode_cost)
+    any_ended = jnp.any(episodes.ended > 0)
+    take = step & any_ended if method == "pid" else step
+    return step_multiplier(multiplier, recent_episode_cost(multiplier), cost_limit, take, any_ended, seen_before == 0,
+                           method, gains)
 
 
 def lagrangian_actor_loss(networks: Networks, cost_networks: Networks):
@@ -122,13 +143,9 @@ def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
 
     def init(key: jax.Array, hparams) -> LagrangianState:
         agent_key, cost_key = jax.random.split(key)
-        value = jnp.asarray(hparams.lambda_init, jnp.float32)
         return LagrangianState(
             agent=init_agent(agent_key, networks, hparams.actor_lr, hparams.critic_lr),
-            cost_critic=cost_critic.init(cost_key, hparams.cost_critic_lr),
-            multiplier=MultiplierState(value=value, opt_state=init_optimizer(value, hparams.lambda_lr),
-                                       recent_costs=jnp.zeros((RECENT_EPISODES,), jnp.float32),
-                                       episodes_seen=jnp.int32(0), integral=value, previous_cost=jnp.float32(0.0)))
+            cost_critic=cost_critic.init(cost_key, hparams.cost_critic_lr), multiplier=init_multiplier(hparams))
 
     def update(state: LagrangianState, batch: Transition, weights: jax.Array, hparams, key: jax.Array):
         cost_key, reward_key = jax.random.split(key)

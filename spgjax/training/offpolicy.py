@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.agents.base import Agent, EndedEpisodes, Metric, all_finite, with_learning_rates
+from spgjax.agents.base import Agent, EndedEpisodes, Metric, with_learning_rates
 from spgjax.config import HPARAM_FIELDS, RUN_LENGTH_FIELDS, HParams, TrainConfig, run_lengths, with_run_defaults
 from spgjax.envs import VecEnv, VecEnvState, make_env
 from spgjax.ops import any_across
@@ -28,6 +28,7 @@ from spgjax.registry import make_agent
 from spgjax.replay import ReplayBuffer, ReplayState, Transition, prioritised_replay, uniform_replay
 from spgjax.search import linear_schedule
 from spgjax.training.evaluation import EvalResult, make_evaluate
+from spgjax.training.metrics import ChunkMetrics, chunk_metrics, ended_episodes
 
 
 @struct.dataclass
@@ -40,21 +41,6 @@ class TrainState:
     hparams: HParams  # float32 leaves (traced)
     key: jax.Array
     env_steps: jax.Array  # int32: environment steps taken (all envs together)
-
-
-@struct.dataclass
-class ChunkMetrics:
-    """What one chunk logs: the loop's own figures, and the agent's named metrics (metrics.csv's columns)."""
-
-    env_steps: jax.Array
-    test_return: jax.Array  # mean over config.eval_episodes test episodes
-    test_cost: jax.Array  # mean over the test episodes of the summed cost indicator (0 for envs without costs)
-    train_return: jax.Array  # mean return of the training episodes that ended in this chunk (nan if none)
-    train_cost: jax.Array  # mean cost of the training episodes that ended in this chunk (nan if none)
-    episodes: jax.Array  # training episodes ended in this chunk
-    agent: dict  # name -> the weighted mean over the chunk of the agent's Metric (nan where never computed)
-    nonfinite: dict  # name -> 1.0 where that metric was computed in this chunk and its mean is not finite
-    finite: jax.Array  # 1.0 if every float of the agent state is finite at the chunk's end (the NaN guard)
 
 
 class Trainer(NamedTuple):
@@ -217,11 +203,9 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
                                                     (agent, replay_state))
         # Exact under any_across: env_steps starts at 0 and grows by num_envs in every seed, so all seeds leave
         # their warm-up at the same iteration. (A per-seed select here would copy the whole replay buffer.)
-        ended = step.ended
         observed = {name: Metric(value=m.value * m.weight, weight=m.weight)
                     for name, m in {**observed, **corrected}.items()}
-        out = dict(metrics={**metrics, **observed}, ended=jnp.sum(ended),
-                   ended_return=jnp.sum(ended * step.episode_return), ended_cost=jnp.sum(ended * step.episode_cost))
+        out = dict(metrics={**metrics, **observed}, **ended_episodes(step.ended, step.episode_return, step.episode_cost))
         new_state = state.replace(agent=agent, replay=replay_state, env=env_state, key=key, env_steps=env_steps)
         return new_state, out
 
@@ -242,20 +226,7 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         eval_key, run_key = jax.random.split(state.key)
         state = state.replace(key=run_key)
         test = evaluate(state.agent, eval_key, config.eval_episodes)
-        sums = jax.tree.map(jnp.sum, out["metrics"])  # over the chunk's iterations
-        means = {name: jnp.where(m.weight > 0, m.value / jnp.where(m.weight > 0, m.weight, 1.0), jnp.nan)
-                 for name, m in sums.items()}
-        episodes = jnp.sum(out["ended"])
-        metrics = ChunkMetrics(
-            env_steps=state.env_steps, test_return=test.mean, test_cost=test.cost_mean,
-            train_return=jnp.where(episodes > 0, jnp.sum(out["ended_return"]) / jnp.maximum(episodes, 1), jnp.nan),
-            train_cost=jnp.where(episodes > 0, jnp.sum(out["ended_cost"]) / jnp.maximum(episodes, 1), jnp.nan),
-            episodes=episodes, agent=means,
-            nonfinite={name: ((sums[name].weight > 0) & ~jnp.isfinite(v)).astype(jnp.float32)
-                       for name, v in means.items()},
-            # One reduction over the agent state per chunk: the host checks it between chunks, so divergence is
-            # caught without a sync inside the chunk.
-            finite=all_finite(state.agent))
+        metrics = chunk_metrics(state.env_steps, test, out, state.agent)
         return state, metrics
 
     def final_eval(state: TrainState) -> EvalResult:

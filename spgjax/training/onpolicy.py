@@ -1,106 +1,73 @@
-"""The on-policy training loop (PPO, issue 20), as a factory of pure functions beside ``training.offpolicy``.
+"""The training loop of the on-policy family (PPO), as a factory of pure functions beside ``training.offpolicy``.
 
-``make_train(config, settings, env=None)`` returns an ``OnPolicyTrainer`` with the off-policy Trainer's
-functions: ``init(key, hyper)``, ``chunk(state)`` (``config.eval_every`` env steps, then an in-jit evaluation),
-``evaluate`` (shared with the off-policy loop: training.evaluation) and ``final_eval``, pure and un-jitted, so
-``jax.jit(jax.vmap(trainer.chunk))`` runs seeds as one program. One iteration is
+``make_train(config, env=None, seed_axis=None)`` returns a ``Trainer`` with the off-policy loop's contract (init,
+chunk, chunk_of, evaluate, final_eval, metric_names), so the runner, its checkpoints, the seed sweeps and their
+sharding serve both families unchanged. One iteration is one update:
 
-    [unroll_length steps of num_envs envs (lax.scan) -> GAE -> epochs x minibatches of PPO's update]
+    [unrolls_per_update x (unroll_length steps of num_envs envs) (lax.scan) -> GAE -> epochs x minibatches]
 
-and a chunk is a lax.scan of iterations. Not yet wired to the CLI, the runner and its checkpoints: that is
-the next step of issue 20 (``config`` supplies the run's shared fields: env, num_envs, steps, eval_every,
-episode_length, eval_episodes, final_eval_episodes; ``settings`` PPO's static ones).
+and a chunk is a lax.scan of ``config.eval_every / rollout_steps`` iterations, then the evaluation both loops
+share (training.evaluation). Nothing is replayed: each rollout is learnt from and dropped.
 """
 
 from __future__ import annotations
 
-import dataclasses
-from typing import Callable, NamedTuple
+import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.agents.ppo import PPO, PPOHyper, PPOState, Rollout, make_ppo
-from spgjax.config import TrainConfig
+from spgjax.agents.base import with_learning_rates
+from spgjax.agents.ppo import PPOState, Rollout
+from spgjax.config import HParams, TrainConfig
 from spgjax.envs import VecEnv, VecEnvState, make_env
+from spgjax.registry import agent_factory
 from spgjax.training.evaluation import EvalResult, make_evaluate
-
-
-@dataclasses.dataclass(frozen=True)
-class PPOSettings:
-    """PPO's static settings. Defaults: Brax's published PPO for its locomotion envs (unroll 5 of 2048 envs
-    there; num_envs is the run's --num-envs)."""
-
-    unroll_length: int = 5
-    """Steps of every env in one rollout; a rollout is num_envs x unroll_length transitions."""
-    epochs: int = 4
-    """Passes over each rollout."""
-    minibatches: int = 32
-    """Minibatches per pass; num_envs x unroll_length must be a multiple of it."""
-    policy_hidden: tuple[int, ...] = (32, 32, 32, 32)
-    value_hidden: tuple[int, ...] = (256, 256, 256, 256, 256)
-    value_clip: bool = False
-    """Clip the value loss around the rollout's values at the surrogate's epsilon (baselines' ppo2)."""
-    normalize_obs: bool = True
-    """Running observation normalisation, its statistics kept in the state."""
-    anneal_lr: bool = True
-    """The learning rate falls linearly to 0 over the run (CleanRL's default)."""
+from spgjax.training.metrics import ChunkMetrics, chunk_metrics, ended_episodes
+from spgjax.training.offpolicy import Trainer, hparams_to_arrays
 
 
 @struct.dataclass
 class OnPolicyState:
-    """The whole state of one seed's on-policy run (no replay: each rollout is used and dropped)."""
+    """The whole state of one seed's on-policy run: checkpointing it and resuming continues the run exactly."""
 
     agent: PPOState
     env: VecEnvState
-    hyper: PPOHyper  # float32 leaves (traced)
+    hparams: HParams  # float32 leaves (traced)
     key: jax.Array
-    env_steps: jax.Array  # int32
+    env_steps: jax.Array  # int32: environment steps taken (all envs together)
 
 
-@struct.dataclass
-class OnPolicyMetrics:
-    env_steps: jax.Array
-    test_return: jax.Array
-    test_cost: jax.Array
-    train_return: jax.Array  # mean return of the training episodes that ended in this chunk (nan if none)
-    train_cost: jax.Array
-    episodes: jax.Array
-    agent: dict  # the update's metrics, mean over the chunk's iterations
+class NoReplay(NamedTuple):
+    """The on-policy Trainer's ``replay``: there is none (the runner reports no replay allocation)."""
+
+    capacity: int = 0
 
 
-class OnPolicyTrainer(NamedTuple):
-    init: Callable[[jax.Array, PPOHyper], OnPolicyState]
-    chunk: Callable[[OnPolicyState], tuple[OnPolicyState, OnPolicyMetrics]]
-    evaluate: Callable[[PPOState, jax.Array, int], EvalResult]
-    final_eval: Callable[[OnPolicyState], EvalResult]
-    env: VecEnv
-    ppo: PPO
-    chunk_steps: int
-
-
-def make_train(config: TrainConfig, settings: PPOSettings = PPOSettings(), env: VecEnv | None = None,
-               seed_axis: str | None = None) -> OnPolicyTrainer:
-    env = env if env is not None else make_env(config.env, config.backend, config.episode_length)
-    n_envs, unroll = config.num_envs, settings.unroll_length
-    rollout_steps = n_envs * unroll
+def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | None = None) -> Trainer:
+    """Pure functions for one seed's on-policy run of ``config`` (any env with brax's interface can be passed).
+    ``seed_axis``: as in ``training.offpolicy.make_train`` (the env's resets stay a real branch under it)."""
+    env_options = dict(full_observation=True) if config.pointgoal_full_obs else {}
+    env = env if env is not None else make_env(config.env, config.backend, config.episode_length, **env_options)
+    ppo = agent_factory(config.algo)(config, env, seed_axis)
+    lagrangian = ppo.cost_value is not None  # PPO-Lag: the rollout carries costs and V^c
+    n_envs, unroll, unrolls = config.num_envs, config.unroll_length, config.unrolls_per_update
+    rollout_steps = config.rollout_steps
     if config.eval_every % rollout_steps:
-        raise ValueError(f"eval_every {config.eval_every} is not a multiple of a rollout's num_envs x unroll_length "
-                         f"= {rollout_steps} env steps")
-    iterations = config.eval_every // rollout_steps
-    ppo = make_ppo(env.obs_size, env.action_size, settings.policy_hidden, settings.value_hidden, settings.epochs,
-                   settings.minibatches, settings.value_clip, settings.normalize_obs)
+        raise ValueError(f"eval_every {config.eval_every} is not a multiple of a rollout's {rollout_steps} env steps")
     evaluate = make_evaluate(env, config.episode_length, lambda agent, obs: ppo.act(agent, obs))
 
-    def init(key: jax.Array, hyper: PPOHyper) -> OnPolicyState:
+    def init(key: jax.Array, hparams: HParams) -> OnPolicyState:
         agent_key, env_key, run_key = jax.random.split(key, 3)
-        hyper = PPOHyper(*(jnp.asarray(v, jnp.float32) for v in hyper))
-        return OnPolicyState(agent=ppo.init(agent_key, hyper), env=env.reset(env_key, n_envs), hyper=hyper,
-                             key=run_key, env_steps=jnp.int32(0))
+        hp = hparams_to_arrays(hparams)
+        return OnPolicyState(agent=ppo.init(agent_key, hp), env=env.reset(env_key, n_envs), hparams=hp, key=run_key,
+                             env_steps=jnp.int32(0))
 
-    def collect(agent: PPOState, env_state: VecEnvState, key: jax.Array):
-        """``unroll_length`` steps of every env under the current policy: the Rollout and the ended episodes."""
+    def unroll_once(agent: PPOState, env_state: VecEnvState, key: jax.Array):
+        """``unroll_length`` steps of every env under the current policy: the Rollout ([T, N]) and the ended
+        episodes' sums."""
 
         def step(env_state, step_key):
             act_key, env_key = jax.random.split(step_key)
@@ -111,44 +78,81 @@ def make_train(config: TrainConfig, settings: PPOSettings = PPOSettings(), env: 
             out = dict(obs=obs, action=action, log_prob=log_prob, value=value, next_obs=result.next_obs,
                        reward=result.reward, terminated=result.terminated, truncated=result.truncated,
                        ended=result.ended, episode_return=result.episode_return, episode_cost=result.episode_cost)
+            if lagrangian:
+                out.update(cost=result.cost, cost_value=ppo.cost_value(agent, obs))
             return env_state, out
 
         env_state, out = jax.lax.scan(step, env_state, jax.random.split(key, unroll))
         # V(s'_t) of every step's true next state in one batched pass, under the statistics that collected it.
-        next_value = ppo.value(agent, out["next_obs"].reshape(rollout_steps, -1)).reshape(unroll, n_envs)
+        next_obs = out["next_obs"].reshape(unroll * n_envs, -1)
+        next_value = ppo.value(agent, next_obs).reshape(unroll, n_envs)
+        cost_side = {}
+        if lagrangian:
+            cost_side = dict(cost=out["cost"], cost_value=out["cost_value"], ended=out["ended"],
+                             episode_cost=out["episode_cost"],
+                             next_cost_value=ppo.cost_value(agent, next_obs).reshape(unroll, n_envs))
         rollout = Rollout(obs=out["obs"], action=out["action"], log_prob=out["log_prob"], value=out["value"],
                           next_value=next_value, reward=out["reward"], terminated=out["terminated"],
-                          truncated=out["truncated"])
-        ended = dict(ended=jnp.sum(out["ended"]), ended_return=jnp.sum(out["ended"] * out["episode_return"]),
-                     ended_cost=jnp.sum(out["ended"] * out["episode_cost"]))
-        return env_state, rollout, ended
+                          truncated=out["truncated"], **cost_side)
+        return env_state, rollout, ended_episodes(out["ended"], out["episode_return"], out["episode_cost"])
+
+    def collect(agent: PPOState, env_state: VecEnvState, key: jax.Array):
+        """``unrolls_per_update`` unrolls one after another, as one Rollout of [T, unrolls x N] (each unroll's
+        column is a trajectory of its own, bootstrapped at its end: Brax's layout of its batch)."""
+
+        def one(env_state, unroll_key):
+            env_state, rollout, ended = unroll_once(agent, env_state, unroll_key)
+            return env_state, (rollout, ended)
+
+        env_state, (rollouts, ended) = jax.lax.scan(one, env_state, jax.random.split(key, unrolls))
+        # [K, T, N, ...] -> [T, K * N, ...]
+        rollout = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1).reshape((unroll, unrolls * n_envs) + x.shape[3:]),
+                               rollouts)
+        return env_state, rollout, jax.tree.map(jnp.sum, ended)
 
     def iteration(state: OnPolicyState, _):
         key, collect_key, learn_key = jax.random.split(state.key, 3)
         env_state, rollout, ended = collect(state.agent, state.env, collect_key)
         agent = state.agent
-        if settings.anneal_lr:
+        if config.anneal_lr:  # the actor's rate falls linearly to 0 at the run's end (OmniSafe's linear_lr_decay)
             fraction = 1.0 - state.env_steps.astype(jnp.float32) / config.steps
-            hyperparams = {**agent.opt_state.hyperparams, "learning_rate": state.hyper.learning_rate * fraction}
-            agent = agent.replace(opt_state=agent.opt_state._replace(hyperparams=hyperparams))
-        agent, metrics = ppo.learn(agent, rollout, state.hyper, learn_key)
+            agent = with_learning_rates(agent, {"actor_lr": "policy_opt_state"},
+                                        {"actor_lr": state.hparams.actor_lr * fraction})
+        agent, metrics = ppo.learn(agent, rollout, state.hparams, learn_key)
         state = state.replace(agent=agent, env=env_state, key=key, env_steps=state.env_steps + rollout_steps)
         return state, dict(metrics=metrics, **ended)
 
-    def chunk(state: OnPolicyState) -> tuple[OnPolicyState, OnPolicyMetrics]:
+    def chunk_of(env_steps: int):
+        """A chunk of ``env_steps`` environment steps (a multiple of the rollout) and its evaluation: the last
+        chunk of a run whose eval_every does not divide its steps is shorter."""
+        if env_steps <= 0 or env_steps % rollout_steps:
+            raise ValueError(f"a chunk of {env_steps} env steps is not a positive multiple of the rollout's "
+                             f"{rollout_steps}")
+        return functools.partial(chunk, iterations=env_steps // rollout_steps)
+
+    def chunk(state: OnPolicyState, iterations: int = config.eval_every // rollout_steps
+              ) -> tuple[OnPolicyState, ChunkMetrics]:
         state, out = jax.lax.scan(iteration, state, None, length=iterations)
         eval_key, run_key = jax.random.split(state.key)
         state = state.replace(key=run_key)
         test = evaluate(state.agent, eval_key, config.eval_episodes)
-        episodes = jnp.sum(out["ended"])
-        per_episode = lambda total: jnp.where(episodes > 0, total / jnp.maximum(episodes, 1), jnp.nan)  # noqa: E731
-        return state, OnPolicyMetrics(
-            env_steps=state.env_steps, test_return=test.mean, test_cost=test.cost_mean,
-            train_return=per_episode(jnp.sum(out["ended_return"])), train_cost=per_episode(jnp.sum(out["ended_cost"])),
-            episodes=episodes, agent=jax.tree.map(jnp.mean, out["metrics"]))
+        return state, chunk_metrics(state.env_steps, test, out, state.agent)
 
     def final_eval(state: OnPolicyState) -> EvalResult:
+        # A key of its own (folded from the run key, which is not advanced): the training state is left untouched.
         return evaluate(state.agent, jax.random.fold_in(state.key, 0x5EED), config.final_eval_episodes)
 
-    return OnPolicyTrainer(init=init, chunk=chunk, evaluate=evaluate, final_eval=final_eval, env=env, ppo=ppo,
-                           chunk_steps=config.eval_every)
+    def metric_names() -> tuple[str, ...]:
+        def names(key):
+            return iteration(init(key, HParams()), None)[1]["metrics"]
+
+        if seed_axis is None:
+            return tuple(sorted(jax.eval_shape(names, jax.random.key(0))))
+        # The env's resets reduce over the named seed axis, so it is traced under a vmap of one seed.
+        keys = jax.random.split(jax.random.key(0), 1)
+        return tuple(sorted(jax.eval_shape(jax.vmap(names, axis_name=seed_axis), keys)))
+
+    return Trainer(init=init, chunk=chunk, chunk_of=chunk_of, evaluate=evaluate, final_eval=final_eval, env=env,
+                   agent=ppo, networks=None, replay=NoReplay(), chunk_steps=config.eval_every,
+                   metric_names=metric_names)
+

@@ -1,0 +1,54 @@
+"""What a chunk of training logs, shared by both training loops: ``ChunkMetrics`` and ``chunk_metrics``, which
+reduces a chunk's per-iteration outputs to it (the agent's named ``Metric``s by weight, the training episodes
+that ended, the NaN guard)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from spgjax.agents.base import all_finite
+from spgjax.training.evaluation import EvalResult
+
+
+@struct.dataclass
+class ChunkMetrics:
+    """What one chunk logs: the loop's own figures, and the agent's named metrics (metrics.csv's columns)."""
+
+    env_steps: jax.Array
+    test_return: jax.Array  # mean over config.eval_episodes test episodes
+    test_cost: jax.Array  # mean over the test episodes of the summed cost indicator (0 for envs without costs)
+    train_return: jax.Array  # mean return of the training episodes that ended in this chunk (nan if none)
+    train_cost: jax.Array  # mean cost of the training episodes that ended in this chunk (nan if none)
+    episodes: jax.Array  # training episodes ended in this chunk
+    agent: dict  # name -> the weighted mean over the chunk of the agent's Metric (nan where never computed)
+    nonfinite: dict  # name -> 1.0 where that metric was computed in this chunk and its mean is not finite
+    finite: jax.Array  # 1.0 if every float of the agent state is finite at the chunk's end (the NaN guard)
+
+
+def ended_episodes(ended: jax.Array, episode_return: jax.Array, episode_cost: jax.Array) -> dict:
+    """One vectorised step's (or unroll's) ended training episodes, summed: what ``chunk_metrics`` reads."""
+    return dict(ended=jnp.sum(ended), ended_return=jnp.sum(ended * episode_return),
+                ended_cost=jnp.sum(ended * episode_cost))
+
+
+def chunk_metrics(env_steps: jax.Array, test: EvalResult, out: dict, agent_state) -> ChunkMetrics:
+    """``out``: the chunk's scan outputs, "metrics" (name -> Metric of value x weight and weight, per iteration)
+    and ``ended_episodes``' sums per iteration; ``agent_state`` the state at the chunk's end."""
+    sums = jax.tree.map(jnp.sum, out["metrics"])  # over the chunk's iterations
+    means = {name: jnp.where(m.weight > 0, m.value / jnp.where(m.weight > 0, m.weight, 1.0), jnp.nan)
+             for name, m in sums.items()}
+    episodes = jnp.sum(out["ended"])
+
+    def per_episode(total):
+        return jnp.where(episodes > 0, total / jnp.maximum(episodes, 1), jnp.nan)
+
+    return ChunkMetrics(
+        env_steps=env_steps, test_return=test.mean, test_cost=test.cost_mean,
+        train_return=per_episode(jnp.sum(out["ended_return"])), train_cost=per_episode(jnp.sum(out["ended_cost"])),
+        episodes=episodes, agent=means,
+        nonfinite={name: ((sums[name].weight > 0) & ~jnp.isfinite(v)).astype(jnp.float32) for name, v in means.items()},
+        # One reduction over the agent state per chunk: the host checks it between chunks, so divergence is
+        # caught without a sync inside the chunk.
+        finite=all_finite(agent_state))
