@@ -150,6 +150,48 @@ def _source(data: dict) -> str:
     return f"{_device(data)}, `{os.path.basename(data['file'])}`"
 
 
+def ppo_pairs(results: list[dict]) -> list[tuple[dict, dict]]:
+    """(spgjax, brax) rows of the same env and env count where both measured a figure."""
+    def measured(library):
+        return {(r["env"], r["num_envs"]): r for r in results
+                if r.get("library") == library and "sps" in r and r["sps"] == r["sps"]}
+
+    ours, theirs = measured("spgjax"), measured("brax")
+    return [(ours[k], theirs[k]) for k in ours if k in theirs]
+
+
+def ppo_section() -> list[str]:
+    out = ["## PPO training throughput against Brax's PPO", "",
+           "`benchmarks/ppo_throughput.py`: env steps per second of PPO training, spgjax's `--algo ppo` and Brax's "
+           "`brax.training.agents.ppo` on the same env, backend and batch settings (N envs, unrolls of 5, one unroll "
+           "per update, 4 epochs of 32 minibatches, policy 4 x 32, value 5 x 256); spgjax: median of timed chunks "
+           "after a compiling one, its test episode included; Brax: median of its own `training/sps` after two "
+           "epochs. Brax squashes actions with tanh and uses swish layers (spgjax: a clipped Gaussian, tanh layers).",
+           ""]
+    files = _load("*_ppo*.json")
+    for data in files:
+        out += [_meta_line(data), "", "| env | num_envs | steps per update | spgjax steps/s | Brax steps/s | "
+                "spgjax / Brax |", "|---|---|---|---|---|---|"]
+        rows = {}
+        for r in data["results"]:
+            rows.setdefault((r["env"], r["num_envs"]), {})[r.get("library")] = r
+
+        def fig(r):
+            if r is None:
+                return "not run"
+            return f"{r['sps']:,.0f}" if "sps" in r and r["sps"] == r["sps"] else f"failed: {r.get('error', '?')}"
+
+        for (env, n), pair in rows.items():
+            ours, theirs = pair.get("spgjax"), pair.get("brax")
+            both = ours and theirs and "sps" in ours and "sps" in theirs and theirs["sps"] == theirs["sps"]
+            steps = (ours or theirs or {}).get("steps_per_update", "")
+            out.append(f"| {env} | {n} | {steps} | {fig(ours)} | {fig(theirs)} | "
+                       f"{(ours['sps'] / theirs['sps']):.2f}x |" if both else
+                       f"| {env} | {n} | {steps} | {fig(ours)} | {fig(theirs)} | |")
+        out.append("")
+    return out if files else []
+
+
 def gpu_targets_section() -> list[str]:
     """One row per measured figure of a stated GPU target (issues 4 and 5), gathered from the GPU files."""
     def gpu_files(pattern: str) -> list[dict]:
@@ -191,6 +233,12 @@ def gpu_targets_section() -> list[str]:
         for r in data["results"]:
             rows.append((f"TD3 on {r['env']}, 8 seeds x 16 envs >= 20,000 steps/s", f"{r['steps_per_s_total']:,.0f}",
                          r["steps_per_s_total"] >= 20_000, _source(data)))
+    for data in gpu_files("*_ppo*.json"):
+        for ours, theirs in ppo_pairs(data["results"]):
+            ratio = ours["sps"] / theirs["sps"]
+            rows.append((f"spgjax PPO >= Brax PPO steps/s ({ours['env']}, same batch settings)",
+                         f"{ratio:.2f}x at {ours['num_envs']} envs ({ours['sps']:,.0f} vs {theirs['sps']:,.0f})",
+                         ratio >= 1.0, _source(data)))
     out = ["## GPU targets", ""]
     if not rows:
         return out + ["No GPU figures yet. The GPU commands are in `benchmarks/run_all.sh` and in each script's "
@@ -243,6 +291,7 @@ def main() -> None:
                        f"{theirs['steps_per_s_total']:.0f} | {theirs['spgjax_over_rejax']:.2f}x | "
                        f"{ours['compile_s']:.0f}, {theirs['compile_s']:.0f} |")
         out.append("")
+    out += ppo_section()
     out += ["## Update-step cost", "",
             "`benchmarks/update_step.py`: one jitted gradient update of each algorithm (thesis networks, "
             "halfcheetah-sized inputs, a fixed batch: replay sampling apart), timed as a jitted lax.scan of several "
