@@ -647,7 +647,10 @@ def _history(config_path: str, config: TrainConfig, changed: dict[str, float] | 
 # the resumed run's config values).
 OPTIONAL_FIELDS = ("replay.data.cost", "replay.data.constraints", "hparams.cost_gamma", "hparams.cost_critic_lr",
                    "hparams.cost_limit", "hparams.lambda_init", "hparams.lambda_lr", "hparams.pid_kp", "hparams.pid_ki",
-                   "hparams.pid_kd", "agent.multiplier.integral", "agent.multiplier.previous_cost")
+                   "hparams.pid_kd", "agent.multiplier.integral", "agent.multiplier.previous_cost",
+                   # PPO's traced settings, which every run's HParams has carried since they were added.
+                   "hparams.gae_lambda", "hparams.ppo_clip", "hparams.value_coef", "hparams.entropy_coef",
+                   "hparams.max_grad_norm", "hparams.target_kl", "hparams.reward_scale")
 
 
 def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hparams, agent):

@@ -45,3 +45,29 @@ def test_network_parameter_names_are_the_ones_checkpoints_hold():
                                                                       "Dense_2": (4, 2)}
     g = make_sensitivity_networks(7, 2, num_constraints=3, hidden=(5,)).init(jax.random.key(0))["params"]
     assert {name: g[name]["kernel"].shape for name in g} == {"Dense_0": (3, 7, 5), "Dense_1": (3, 5, 2)}
+
+
+def test_a_checkpoint_without_the_newer_hyperparameters_restores(tmp_path):
+    """A checkpoint written before HParams had PPO's fields (and the cost ones) restores into today's template:
+    those fields take the template's values, everything saved is read back (runner.OPTIONAL_FIELDS)."""
+    import dataclasses
+
+    from spgjax.runner import OPTIONAL_FIELDS
+
+    config, hparams = resolve(dict(algo="td3", env="inverted_pendulum", steps=400, eval_every=200, warmup_steps=100,
+                                   batch_size=32, actor_hidden=(32,), critic_hidden=(32,), episode_length=50))
+    trainer = make_train(config)
+    state = jax.jit(trainer.init)(jax.random.key(0), hparams)
+    newer = [path.split(".")[1] for path in OPTIONAL_FIELDS if path.startswith("hparams.")]
+    assert {"gae_lambda", "reward_scale", "cost_gamma"} <= set(newer)
+    # The older layout: the same state with those fields absent from its hyperparameters.
+    older = state.replace(hparams={f.name: getattr(state.hparams, f.name) for f in dataclasses.fields(state.hparams)
+                                   if f.name not in newer and getattr(state.hparams, f.name) is not None})
+    ckpt = Checkpointer(str(tmp_path / "ckpt"))
+    ckpt.save(0, older)
+    template = jax.jit(trainer.init)(jax.random.key(5), dataclasses.replace(hparams, gamma=0.5))
+    restored = Checkpointer(str(tmp_path / "ckpt")).restore(template, 0, OPTIONAL_FIELDS)
+    assert float(restored.hparams.gamma) == float(state.hparams.gamma)  # saved: read back
+    assert float(restored.hparams.gae_lambda) == float(template.hparams.gae_lambda)  # absent: the template's
+    np.testing.assert_array_equal(restored.agent.actor_params["params"]["Dense_0"]["kernel"],
+                                  state.agent.actor_params["params"]["Dense_0"]["kernel"])
