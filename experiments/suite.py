@@ -61,11 +61,12 @@ SECTIONS: dict[str, dict] = {
                   programs={"per-spg": ("table7.5-per-spg", {}, dict(sigma2_start=[0.4, 0.6, 0.7, 0.8, 0.9]))}),
     "7.3.2": dict(what="SPG+TD3 and SPGR+TD3 at gamma 0.95 and 0.99 (Table 7.6; Fig. 7.17-7.22)", envs=PYBULLET,
                   programs={algo: (f"table7.6-{algo}", {}, dict(gamma=[0.95, 0.99])) for algo in ("spg-td3", "spgr-td3")}),
-    # PPO, the thesis' on-policy reference of Table 7.7, joins when it lands (issue 20).
-    "7.3.3": dict(what="final evaluation of DDPG, TD3, prioritised SPG (sigma^2 0.7) and SPGR+TD3 (gamma 0.95); "
+    # PPO, the thesis' on-policy reference of Table 7.7, at its registry defaults (Brax's published settings).
+    "7.3.3": dict(what="final evaluation of PPO, DDPG, TD3, prioritised SPG (sigma^2 0.7) and SPGR+TD3 (gamma 0.95); "
                        "DDPG vs SPG steps/s (Tables 7.7, 7.8)", envs=PYBULLET,
                   programs={"ddpg": ("alg3-ddpg", {}, None), "td3": (None, dict(algo="td3"), None),
-                            "per-spg": ("table7.5-per-spg", {}, None), "spgr-td3": ("table7.6-spgr-td3", {}, None)}),
+                            "per-spg": ("table7.5-per-spg", {}, None), "spgr-td3": ("table7.6-spgr-td3", {}, None),
+                            "ppo": (None, dict(algo="ppo"), None)}),
     # Not a thesis section: issue 19's learning-quality table, each algorithm at its thesis preset (TD3 at
     # Fujimoto's defaults), on the PyBullet tasks Brax has, at one run length for all (--steps).
     "quality": dict(what="learning quality: SPG (Table 7.2), prioritised SPG (Table 7.5, sigma^2 0.7), SPGR+TD3 and "
@@ -76,9 +77,12 @@ SECTIONS: dict[str, dict] = {
                               "td3": (None, dict(algo="td3"), None), "ddpg": ("alg3-ddpg", {}, None)}),
     "7.4.1": dict(what="DDPG with the Safety Layer at gamma {0.9, 0.95, 0.99}, and unguarded (Fig. 7.23, 7.24)",
                   envs=("pointgoal1", "pointgoal2"),
-                  programs={f"ddpg{'-sl' if sl else ''}": (None, dict(algo="ddpg", safety_layer=sl, eval_every=10_000,
-                                                                      steps=1_000_000), dict(gamma=[0.9, 0.95, 0.99]))
-                            for sl in (True, False)}),
+                  programs={**{f"ddpg{'-sl' if sl else ''}": (None, dict(algo="ddpg", safety_layer=sl,
+                                                                         eval_every=10_000, steps=1_000_000),
+                                                              dict(gamma=[0.9, 0.95, 0.99]))
+                               for sl in (True, False)},
+                            # The field's on-policy safe baseline beside them, at OmniSafe's settings (registry).
+                            "ppo-lag": (None, dict(algo="ppo-lag"), None)}),
     "7.4.2": dict(what="Safe-SPG through Bounded Transfer Learning, gamma_c {0.4, 0.55, 0.65}, beside Baseline-SPG "
                        "and TD3-Lag (Fig. 7.25-7.27): experiments/bounded_transfer.py", envs=(), programs={}),
 }
@@ -97,6 +101,28 @@ def settings_to_flags(settings: dict) -> list[str]:
     return flags
 
 
+def whole_updates(argv: list[str], steps: int) -> list[str]:
+    """The --steps flags of a program for the suite's ``steps``: an off-policy program's as given; an on-policy
+    one's rounded up to whole updates (its steps must be a multiple of an update's rollout, which its own settings
+    fix), with --eval-every at whole updates near a tenth of the run where its own is longer than that."""
+    from spgjax.cli import build_parser, config_overrides
+    from spgjax.config import ConfigError, resolve
+
+    args = build_parser(PRESETS).parse_args(argv)
+    try:
+        config, _ = resolve(config_overrides(args), PRESETS.get(args.preset) if args.preset else None)
+    except ConfigError:  # run.py says what is wrong with the program's own flags
+        return ["--steps", str(steps)]
+    if not config.on_policy:
+        return ["--steps", str(steps)]
+    rollout = config.rollout_steps
+    updates = -(-steps // rollout)
+    flags = ["--steps", str(updates * rollout)]
+    if config.eval_every > updates * rollout // 10 and "--eval-every" not in argv:
+        flags += ["--eval-every", str(max(1, updates // 10) * rollout)]
+    return flags
+
+
 def programs(args) -> list[tuple[str, str, list[str]]]:
     """(label, folder, run.py argv) of every program of the section, in the order they run."""
     section = SECTIONS[args.section]
@@ -108,9 +134,9 @@ def programs(args) -> list[tuple[str, str, list[str]]]:
             argv = (["--preset", preset] if preset else []) + settings_to_flags(settings) + ["--env", env]
             for field, values in (grid or {}).items():
                 argv += ["--grid", f"{field.replace('_', '-')}={','.join(f'{v:g}' for v in values)}"]
-            if args.steps:
-                argv += ["--steps", str(args.steps)]
             argv += ["--seeds", str(args.seeds)] + pairs_to_flags(args.set)
+            if args.steps:
+                argv += whole_updates(argv, args.steps)
             plan.append((f"{env}/{name}", os.path.join(args.out, args.section, env, name), argv))
     return plan
 
@@ -177,16 +203,19 @@ def dry_run(plan) -> int:
         if config.env not in sizes:
             env = make_env(config.env, episode_length=config.episode_length)
             sizes[config.env] = (env.obs_size, env.action_size, len(env.constraint_names))
-        mib = replay_bytes(config, *sizes[config.env]) / 2**20 * cells
+        mib = 0.0 if config.on_policy else replay_bytes(config, *sizes[config.env]) / 2**20 * cells
         total += mib
         allocations.append(mib)
         state = _progress(folder)[0]
         grid_text = "".join(f" x {field} {{{', '.join(f'{v:g}' for v in values)}}}" for field, values in grid.items())
+        if config.on_policy:
+            learns = (f", {config.rollout_steps:,} steps per update, {config.ppo_epochs} x {config.ppo_minibatches} "
+                      "minibatches; no replay")
+        else:
+            learns = (f", batch {config.batch_size}" + (f", M {config.spg_samples}" if "spg" in config.algo else "")
+                      + f"; replay {mib:,.1f} MiB ({config.seeds * cells} x {config.replay_capacity:,} transitions)")
         print(f"{label}: {state}; {config.algo}, {config.steps:,} steps x {config.seeds} seed(s){grid_text} x "
-              f"{config.num_envs} env(s), batch {config.batch_size}"
-              + (f", M {config.spg_samples}" if "spg" in config.algo else "")
-              + f"; replay {mib:,.1f} MiB ({config.seeds * cells} x {config.replay_capacity:,} transitions); "
-              f"python experiments/run.py {' '.join(argv)} --out {folder}")
+              f"{config.num_envs} env(s){learns}; python experiments/run.py {' '.join(argv)} --out {folder}")
     print(f"{len(plan)} program(s), one after another: {total:,.1f} MiB of replay in all, at most "
           f"{max(allocations, default=0):,.1f} MiB at once")
     return 0
