@@ -27,6 +27,6 @@ if [ -f "$work/stage0/summary.json" ]; then
   for g in 0.4 0.55 0.65; do chain "safe-gc$g" --chains safe --cost-gammas "$g" "$@" & done
 fi
 wait
-cd "$work" && find . \( -name metrics.csv -o -name summary.json -o -name config.json -o -name timing.json \) -not -path "*/checkpoints/*" | while read -r f; do mkdir -p "$out/chain/$(dirname "$f")"; cp "$f" "$out/chain/$f"; done
-cd - > /dev/null && python3 experiments/bounded_transfer_report.py "$out/chain" | tail -n 25
+bash "$(dirname "$0")/copy_run_files.sh" "$work" "$out/chain"
+python3 experiments/bounded_transfer_report.py "$out/chain" | tail -n 25
 tail -n 2 "$out"/*.log

@@ -31,8 +31,7 @@ wait
 for dir in "$work" "$work-envs1"; do
   [ -d "$dir" ] || continue
   dest="$out/$(basename "$dir")"
-  (cd "$dir" && find . \( -name metrics.csv -o -name summary.json -o -name config.json -o -name timing.json \) \
-    -not -path "*/checkpoints/*") | while read -r f; do mkdir -p "$dest/$(dirname "$f")"; cp "$dir/$f" "$dest/$f"; done
+  bash "$(dirname "$0")/copy_run_files.sh" "$dir" "$dest"
   python3 experiments/report.py "$dest" --at-step max-common | tail -n 40
 done
 tail -n 2 "$out"/*.log

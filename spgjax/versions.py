@@ -31,6 +31,7 @@ TESTED: dict[str, tuple[str, ...]] = {
     # mujoco-mjx has no 4.0 release; 3.17 is the one that installs beside mujoco 4.0.
     "mujoco-mjx": ("3.17",),
     "numpy": ("2.4",),
+    "scipy": ("1.17",),  # spgjax.analysis; 1.17.1 in the development venv, 2026-12-17
 }
 
 
