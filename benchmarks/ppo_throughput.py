@@ -6,11 +6,14 @@ batch_size = N / minibatches, so that batch_size x num_minibatches = N trajector
 ``--minibatches`` minibatches, ``--epochs`` epochs, policy 4 x 32 and value 5 x 256 (Brax's defaults), observation
 normalisation, Adam 3e-4. What differs and is not a setting: Brax squashes actions with tanh and its layers are
 swish (spgjax: a clipped Gaussian and tanh layers, agents/ppo.py); Brax masks the advantage at a time limit where
-spgjax bootstraps from the true final state; spgjax's update steps two Adams (policy and value).
+spgjax bootstraps from the true final state; spgjax's update steps two Adams (policy and value); and Brax's
+auto-reset puts an ended env back to the first state it was reset to, where spgjax's VecEnv draws a new
+initial state (on PointGoal, a new layout of goal and hazards for every episode, as Safety Gym does).
 
-Timing: spgjax runs compiled chunks of ``--updates`` updates, each ending with its one 1000-step test episode
-(counted in the time, as in a real run; about 1000 sequential env steps against updates x N x unroll
-training steps); the first chunk compiles and is not timed, the median of ``--repeats`` chunks is reported.
+Timing: spgjax runs compiled chunks of ``--updates`` updates and of one update, alternating, each ending with
+its one 1000-step test episode; steps/s is (updates - 1) x the rollout over the difference of their medians over
+``--repeats`` (training alone: the evaluation, 1000 sequential steps of one env, cancels; ``with_eval_sps`` keeps
+it, as a run of chunks this short would see it). Each is compiled and run once untimed first.
 Brax's figure is its own 'training/sps' (env steps of a training epoch over its wall time, evaluation excluded)
 from ``--repeats`` epochs after the first two, median. Brax 0.14.2's PPO calls ``jax.device_put_replicated``, which
 jax 0.10 removed: a one-device stand-in (a leading axis of one, as pmap over one device takes) is installed
@@ -51,19 +54,27 @@ def spgjax_sps(env: str, num_envs: int, args) -> dict:
                                    target_kl=0.0, max_grad_norm=0.0))
     trainer = make_train(config)
     state = jax.jit(trainer.init)(jax.random.key(0), hparams)
-    chunk = jax.jit(trainer.chunk, donate_argnums=0)
+    # Chunks of ``updates`` updates and of one, each ending in its test episode: their difference is
+    # updates - 1 updates of training alone (the evaluation, 1000 sequential steps of one env, and the call's
+    # overhead cancel), as Brax's figure leaves its evaluation out.
+    long_chunk = jax.jit(trainer.chunk_of(rollout * args.updates), donate_argnums=0)
+    short_chunk = jax.jit(trainer.chunk_of(rollout), donate_argnums=0)
     t0 = time.perf_counter()
-    state, metrics = chunk(state)
-    jax.block_until_ready(metrics)
-    compile_s = time.perf_counter() - t0
-    times = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
+    for chunk in (long_chunk, short_chunk):  # compile (and run) each once, untimed
         state, metrics = chunk(state)
         jax.block_until_ready(metrics)
-        times.append(time.perf_counter() - t0)
+    compile_s = time.perf_counter() - t0
+    times = {"long": [], "short": []}
+    for _ in range(args.repeats):
+        for name, chunk in (("long", long_chunk), ("short", short_chunk)):
+            t0 = time.perf_counter()
+            state, metrics = chunk(state)
+            jax.block_until_ready(metrics)
+            times[name].append(time.perf_counter() - t0)
+    train_s = statistics.median(times["long"]) - statistics.median(times["short"])
     return dict(library="spgjax", env=env, num_envs=num_envs, steps_per_update=rollout,
-                sps=config.eval_every / statistics.median(times), first_chunk_s=compile_s, chunk_s=times,
+                sps=(args.updates - 1) * rollout / train_s, with_eval_sps=args.updates * rollout /
+                statistics.median(times["long"]), first_chunks_s=compile_s, chunk_s=times,
                 test_return=float(metrics.test_return))
 
 
@@ -110,7 +121,7 @@ def main() -> None:
     parser.add_argument("--unroll-length", type=int, default=5)
     parser.add_argument("--minibatches", type=int, default=32)
     parser.add_argument("--epochs", type=int, default=4)
-    parser.add_argument("--updates", type=int, default=4, help="updates per timed chunk (Brax: per epoch)")
+    parser.add_argument("--updates", type=int, default=4, help="updates per timed chunk (Brax: per epoch); >= 2")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--no-brax", action="store_true", help="spgjax only")
     parser.add_argument("--out", default=None)

@@ -164,9 +164,10 @@ def ppo_section() -> list[str]:
     out = ["## PPO training throughput against Brax's PPO", "",
            "`benchmarks/ppo_throughput.py`: env steps per second of PPO training, spgjax's `--algo ppo` and Brax's "
            "`brax.training.agents.ppo` on the same env, backend and batch settings (N envs, unrolls of 5, one unroll "
-           "per update, 4 epochs of 32 minibatches, policy 4 x 32, value 5 x 256); spgjax: median of timed chunks "
-           "after a compiling one, its test episode included; Brax: median of its own `training/sps` after two "
-           "epochs. Brax squashes actions with tanh and uses swish layers (spgjax: a clipped Gaussian, tanh layers).",
+           "per update, 4 epochs of 32 minibatches, policy 4 x 32, value 5 x 256); spgjax: training alone, from the "
+           "difference of chunks of several updates and of one (their test episodes cancel); Brax: median of its own "
+           "`training/sps` after two epochs (evaluation excluded). Brax squashes actions with tanh, uses swish layers "
+           "and resets an ended env to its first state (spgjax: a clipped Gaussian, tanh layers, a fresh reset).",
            ""]
     files = _load("*_ppo*.json")
     for data in files:

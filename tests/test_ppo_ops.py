@@ -140,7 +140,8 @@ def test_ppo_learns_a_contextual_bandit():
     def iteration(state, key):
         obs_key, act_key, learn_key = jax.random.split(key, 3)
         obs = jnp.where(jax.random.bernoulli(obs_key, 0.5, (steps, envs, 1)), 1.0, -1.0)
-        action, log_prob, value = jax.vmap(ppo.sample, in_axes=(None, 0, 0))(state, obs, jax.random.split(act_key, steps))
+        action, log_prob = jax.vmap(ppo.sample, in_axes=(None, 0, 0))(state, obs, jax.random.split(act_key, steps))
+        value = jax.vmap(ppo.value, in_axes=(None, 0))(state, obs)
         reward = -jnp.square(jnp.clip(action[..., 0], -1, 1) - obs[..., 0] / 2)
         ones = jnp.ones((steps, envs))
         rollout = Rollout(obs=obs, action=action, log_prob=log_prob, value=value, next_value=0 * ones, reward=reward,

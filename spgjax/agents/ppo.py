@@ -111,7 +111,7 @@ class Rollout:
 
 class PPO(NamedTuple):
     init: Callable  # (key, hparams) -> PPOState
-    sample: Callable  # (state, obs [N, O], key) -> (action [N, A] unclipped, log_prob [N], value [N])
+    sample: Callable  # (state, obs [N, O], key) -> (action [N, A] unclipped, log_prob [N])
     act: Callable  # (state, obs) -> clip(mu(s), -1, 1), the deterministic policy
     value: Callable  # (state, obs) -> V(s)
     cost_value: Callable | None  # PPO-Lag: (state, obs) -> V^c(s); None for PPO
@@ -169,10 +169,9 @@ def make_ppo(obs_size: int, action_size: int, policy_hidden: Sequence[int] = (32
                     multiplier=init_multiplier(hparams))
 
     def sample(state: PPOState, obs: jax.Array, key: jax.Array):
-        x = inputs(state, obs)
-        mean, log_std = policy.apply(state.policy_params, x)
+        mean, log_std = policy.apply(state.policy_params, inputs(state, obs))
         action = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
-        return action, gaussian_log_prob(action, mean, log_std), value_net.apply(state.value_params, x)
+        return action, gaussian_log_prob(action, mean, log_std)
 
     def act(state: PPOState, obs: jax.Array) -> jax.Array:
         return jnp.clip(policy.apply(state.policy_params, inputs(state, obs))[0], -1.0, 1.0)

@@ -72,26 +72,29 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         def step(env_state, step_key):
             act_key, env_key = jax.random.split(step_key)
             obs = env_state.core.obs
-            action, log_prob, value = ppo.sample(agent, obs, act_key)
+            action, log_prob = ppo.sample(agent, obs, act_key)
             # The env receives the clipped action; the rollout keeps the Gaussian sample (its log-probability).
             env_state, result = env.step(env_state, jnp.clip(action, -1.0, 1.0), env_key, seed_axis)
-            out = dict(obs=obs, action=action, log_prob=log_prob, value=value, next_obs=result.next_obs,
-                       reward=result.reward, terminated=result.terminated, truncated=result.truncated,
-                       ended=result.ended, episode_return=result.episode_return, episode_cost=result.episode_cost)
-            if lagrangian:
-                out.update(cost=result.cost, cost_value=ppo.cost_value(agent, obs))
+            out = dict(obs=obs, action=action, log_prob=log_prob, next_obs=result.next_obs, reward=result.reward,
+                       terminated=result.terminated, truncated=result.truncated, ended=result.ended,
+                       episode_return=result.episode_return, episode_cost=result.episode_cost, cost=result.cost)
             return env_state, out
 
         env_state, out = jax.lax.scan(step, env_state, jax.random.split(key, unroll))
-        # V(s'_t) of every step's true next state in one batched pass, under the statistics that collected it.
-        next_obs = out["next_obs"].reshape(unroll * n_envs, -1)
-        next_value = ppo.value(agent, next_obs).reshape(unroll, n_envs)
+        # V(s_t) and V(s'_t) (s'_t the step's true next state) in one batched pass after the unroll rather than a
+        # small one at every step: the same values, since the statistics that normalise them are the collecting ones.
+        both = jnp.concatenate([out["obs"], out["next_obs"]]).reshape(2 * unroll * n_envs, -1)
+
+        def values_of(value_fn):
+            return value_fn(agent, both).reshape(2, unroll, n_envs)
+
+        value, next_value = values_of(ppo.value)
         cost_side = {}
         if lagrangian:
-            cost_side = dict(cost=out["cost"], cost_value=out["cost_value"], ended=out["ended"],
-                             episode_cost=out["episode_cost"],
-                             next_cost_value=ppo.cost_value(agent, next_obs).reshape(unroll, n_envs))
-        rollout = Rollout(obs=out["obs"], action=out["action"], log_prob=out["log_prob"], value=out["value"],
+            cost_value, next_cost_value = values_of(ppo.cost_value)
+            cost_side = dict(cost=out["cost"], cost_value=cost_value, next_cost_value=next_cost_value,
+                             ended=out["ended"], episode_cost=out["episode_cost"])
+        rollout = Rollout(obs=out["obs"], action=out["action"], log_prob=out["log_prob"], value=value,
                           next_value=next_value, reward=out["reward"], terminated=out["terminated"],
                           truncated=out["truncated"], **cost_side)
         return env_state, rollout, ended_episodes(out["ended"], out["episode_return"], out["episode_cost"])
