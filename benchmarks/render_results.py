@@ -150,17 +150,26 @@ def _source(data: dict) -> str:
     return f"{_device(data)}, `{os.path.basename(data['file'])}`"
 
 
-def ppo_pairs(results: list[dict]) -> list[tuple[dict, dict]]:
-    """(spgjax, brax) rows of the same env and env count where both measured a figure."""
-    def measured(library):
-        return {(r["env"], r["num_envs"]): r for r in results
-                if r.get("library") == library and "sps" in r and r["sps"] == r["sps"]}
-
-    ours, theirs = measured("spgjax"), measured("brax")
-    return [(ours[k], theirs[k]) for k in ours if k in theirs]
+def ppo_rows(files: list[dict]) -> dict:
+    """(env, num_envs) -> {"spgjax": row, "brax": row} over ``files`` (one platform's): for spgjax the training-alone
+    figure (rows with ``with_eval_sps``) over an earlier file's chunk-with-evaluation one; later files win."""
+    rows: dict = {}
+    for data in files:
+        for r in data["results"]:
+            if "sps" not in r or r["sps"] != r["sps"]:
+                rows.setdefault((r["env"], r["num_envs"]), {}).setdefault(r.get("library"), r)
+                continue
+            slot = rows.setdefault((r["env"], r["num_envs"]), {})
+            old = slot.get(r["library"])
+            if old is None or "sps" not in old or r.get("with_eval_sps") or not old.get("with_eval_sps"):
+                slot[r["library"]] = dict(r, file=os.path.basename(data["file"]))
+    return rows
 
 
 def ppo_section() -> list[str]:
+    files = _load("*_ppo*.json")
+    if not files:
+        return []
     out = ["## PPO training throughput against Brax's PPO", "",
            "`benchmarks/ppo_throughput.py`: env steps per second of PPO training, spgjax's `--algo ppo` and Brax's "
            "`brax.training.agents.ppo` on the same env, backend and batch settings (N envs, unrolls of 5, one unroll "
@@ -169,28 +178,28 @@ def ppo_section() -> list[str]:
            "`training/sps` after two epochs (evaluation excluded). Brax squashes actions with tanh, uses swish layers "
            "and resets an ended env to its first state (spgjax: a clipped Gaussian, tanh layers, a fresh reset).",
            ""]
-    files = _load("*_ppo*.json")
-    for data in files:
-        out += [_meta_line(data), "", "| env | num_envs | steps per update | spgjax steps/s | Brax steps/s | "
-                "spgjax / Brax |", "|---|---|---|---|---|---|"]
-        rows = {}
-        for r in data["results"]:
-            rows.setdefault((r["env"], r["num_envs"]), {})[r.get("library")] = r
+    for platform in ("cpu", "gpu"):
+        group = [data for data in files if data["meta"]["platform"] == platform]
+        if not group:
+            continue
+        out += [f"{platform.upper()}, from {len(group)} file(s):", ""] + [f"- {_meta_line(data)}" for data in group] + [""]
+        out += ["| env | num_envs | steps per update | spgjax steps/s | Brax steps/s | spgjax / Brax | files |",
+                "|---|---|---|---|---|---|---|"]
 
         def fig(r):
             if r is None:
                 return "not run"
             return f"{r['sps']:,.0f}" if "sps" in r and r["sps"] == r["sps"] else f"failed: {r.get('error', '?')}"
 
-        for (env, n), pair in rows.items():
+        for (env, n), pair in ppo_rows(group).items():
             ours, theirs = pair.get("spgjax"), pair.get("brax")
-            both = ours and theirs and "sps" in ours and "sps" in theirs and theirs["sps"] == theirs["sps"]
+            both = all(r is not None and "sps" in r and r["sps"] == r["sps"] for r in (ours, theirs))
             steps = (ours or theirs or {}).get("steps_per_update", "")
-            out.append(f"| {env} | {n} | {steps} | {fig(ours)} | {fig(theirs)} | "
-                       f"{(ours['sps'] / theirs['sps']):.2f}x |" if both else
-                       f"| {env} | {n} | {steps} | {fig(ours)} | {fig(theirs)} | |")
+            names = ", ".join(sorted({f"`{r['file']}`" for r in (ours, theirs) if r is not None and "file" in r}))
+            ratio = f"{ours['sps'] / theirs['sps']:.2f}x" if both else ""
+            out.append(f"| {env} | {n} | {steps} | {fig(ours)} | {fig(theirs)} | {ratio} | {names} |")
         out.append("")
-    return out if files else []
+    return out
 
 
 def gpu_targets_section() -> list[str]:
@@ -234,12 +243,15 @@ def gpu_targets_section() -> list[str]:
         for r in data["results"]:
             rows.append((f"TD3 on {r['env']}, 8 seeds x 16 envs >= 20,000 steps/s", f"{r['steps_per_s_total']:,.0f}",
                          r["steps_per_s_total"] >= 20_000, _source(data)))
-    for data in gpu_files("*_ppo*.json"):
-        for ours, theirs in ppo_pairs(data["results"]):
+    ppo_files = gpu_files("*_ppo*.json")
+    for (env, n), pair in ppo_rows(ppo_files).items():
+        ours, theirs = pair.get("spgjax"), pair.get("brax")
+        if all(r is not None and "sps" in r and r["sps"] == r["sps"] for r in (ours, theirs)):
             ratio = ours["sps"] / theirs["sps"]
-            rows.append((f"spgjax PPO >= Brax PPO steps/s ({ours['env']}, same batch settings)",
-                         f"{ratio:.2f}x at {ours['num_envs']} envs ({ours['sps']:,.0f} vs {theirs['sps']:,.0f})",
-                         ratio >= 1.0, _source(data)))
+            data = next(d for d in ppo_files if os.path.basename(d["file"]) == ours["file"])
+            rows.append((f"spgjax PPO >= Brax PPO steps/s ({env}, same batch settings)",
+                         f"{ratio:.2f}x at {n} envs ({ours['sps']:,.0f} vs {theirs['sps']:,.0f})", ratio >= 1.0,
+                         _source(data)))
     out = ["## GPU targets", ""]
     if not rows:
         return out + ["No GPU figures yet. The GPU commands are in `benchmarks/run_all.sh` and in each script's "
