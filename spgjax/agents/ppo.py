@@ -1,6 +1,7 @@
 """PPO's agent (Schulman et al. 2017; thesis 3.1.2, the on-policy reference of Table 7.7): a Gaussian policy
 with a state-independent log std, a value network, running observation statistics, and the update of one
-rollout (epochs x minibatches of the clipped surrogate, the value loss and an entropy bonus).
+rollout (epochs x minibatches of the clipped surrogate, the value loss and an entropy bonus); and PPO-Lag, with a
+cost value network and a Lagrange multiplier (``make_ppo(..., lagrangian=True)``).
 
 The on-policy loop (training/onpolicy.py) collects the rollouts and calls ``learn``; ``--algo ppo`` runs it.
 
