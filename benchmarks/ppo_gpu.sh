@@ -8,8 +8,9 @@ start=$(date +%s)
 left() { echo $(( limit - ($(date +%s) - start) )); }
 mkdir -p "$out"
 python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
-for point in "halfcheetah 4096" "halfcheetah 16384" "ant 4096" "pointgoal1 4096" "halfcheetah 1024" "ant 16384" \
-             "pointgoal1 16384" "halfcheetah 256"; do
+# POINTS (optional, "env num_envs;env num_envs;..."): other points, e.g. a small one to check the script on a CPU.
+IFS=';' read -r -a points <<< "${POINTS:-halfcheetah 4096;halfcheetah 16384;ant 4096;pointgoal1 4096;halfcheetah 1024;ant 16384;pointgoal1 16384;halfcheetah 256}"
+for point in "${points[@]}"; do
   set -- $point
   [ "$(left)" -gt 30 ] || break
   timeout "$(left)" python3 benchmarks/ppo_throughput.py --envs "$1" --num-envs "$2" --updates 4 --repeats 3 \

@@ -124,6 +124,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=4, help="updates per timed chunk (Brax: per epoch); >= 2")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--no-brax", action="store_true", help="spgjax only")
+    parser.add_argument("--no-spgjax", action="store_true", help="Brax only")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     meta = run_meta(unroll_length=args.unroll_length, minibatches=args.minibatches, epochs=args.epochs,
@@ -131,7 +132,7 @@ def main() -> None:
     results = []
     for env in args.envs:
         for num_envs in args.num_envs:
-            runners = [spgjax_sps] + ([] if args.no_brax else [brax_sps])
+            runners = ([] if args.no_spgjax else [spgjax_sps]) + ([] if args.no_brax else [brax_sps])
             for runner in runners:
                 try:
                     row = runner(env, num_envs, args)
