@@ -101,16 +101,24 @@ def settings_to_flags(settings: dict) -> list[str]:
     return flags
 
 
+def program_config(argv: list[str]):
+    """(run.py's parsed arguments, TrainConfig, HParams) of a program's argv, as run.py resolves them (ConfigError
+    where it would refuse them)."""
+    from spgjax.cli import build_parser, config_overrides
+    from spgjax.config import resolve
+
+    args = build_parser(PRESETS).parse_args(argv)
+    return (args, *resolve(config_overrides(args), PRESETS.get(args.preset) if args.preset else None))
+
+
 def whole_updates(argv: list[str], steps: int) -> list[str]:
     """The --steps flags of a program for the suite's ``steps``: an off-policy program's as given; an on-policy
     one's rounded up to whole updates (its steps must be a multiple of an update's rollout, which its own settings
     fix), with --eval-every at whole updates near a tenth of the run where its own is longer than that."""
-    from spgjax.cli import build_parser, config_overrides
-    from spgjax.config import ConfigError, resolve
+    from spgjax.config import ConfigError
 
-    args = build_parser(PRESETS).parse_args(argv)
     try:
-        config, _ = resolve(config_overrides(args), PRESETS.get(args.preset) if args.preset else None)
+        config = program_config(argv)[1]
     except ConfigError:  # run.py says what is wrong with the program's own flags
         return ["--steps", str(steps)]
     if not config.on_policy:
@@ -184,17 +192,14 @@ def status_lines(plan, running: str | None) -> list[str]:
 
 
 def dry_run(plan) -> int:
-    from spgjax.config import ConfigError, resolve
-    from spgjax.cli import build_parser, config_overrides
+    from spgjax.config import ConfigError
     from spgjax.envs import make_env
     from spgjax.runner import parse_grid, replay_bytes
 
-    parser = build_parser(PRESETS)
     total, allocations, sizes = 0.0, [], {}
     for label, folder, argv in plan:
-        args = parser.parse_args(argv + ["--out", folder])
         try:
-            config, hparams = resolve(config_overrides(args), PRESETS.get(args.preset) if args.preset else None)
+            args, config, _ = program_config(argv + ["--out", folder])
         except ConfigError as err:
             print(f"suite.py: error: {label}: {err}", file=sys.stderr)
             return 2

@@ -52,3 +52,13 @@ def chunk_metrics(env_steps: jax.Array, test: EvalResult, out: dict, agent_state
         # One reduction over the agent state per chunk: the host checks it between chunks, so divergence is
         # caught without a sync inside the chunk.
         finite=all_finite(agent_state))
+
+
+def traced_metric_names(names, seed_axis: str | None) -> tuple[str, ...]:
+    """The sorted keys of ``names(key)`` (a dict of metrics), found by tracing alone. Under a named seed axis the
+    loop's branches (the env's resets, the update's) reduce over that axis, so it is traced under a vmap of one
+    seed."""
+    if seed_axis is None:
+        return tuple(sorted(jax.eval_shape(names, jax.random.key(0))))
+    keys = jax.random.split(jax.random.key(0), 1)
+    return tuple(sorted(jax.eval_shape(jax.vmap(names, axis_name=seed_axis), keys)))

@@ -28,7 +28,7 @@ from spgjax.registry import make_agent
 from spgjax.replay import ReplayBuffer, ReplayState, Transition, prioritised_replay, uniform_replay
 from spgjax.search import linear_schedule
 from spgjax.training.evaluation import EvalResult, make_evaluate
-from spgjax.training.metrics import ChunkMetrics, chunk_metrics, ended_episodes
+from spgjax.training.metrics import ChunkMetrics, chunk_metrics, ended_episodes, traced_metric_names
 
 
 @struct.dataclass
@@ -52,7 +52,7 @@ class Trainer(NamedTuple):
     env: VecEnv
     agent: Agent
     networks: Any  # agent.networks
-    replay: ReplayBuffer
+    replay: ReplayBuffer | None  # None in the on-policy loop (nothing is replayed)
     chunk_steps: int  # env steps of ``chunk`` (config.eval_every)
     metric_names: Callable[[], tuple[str, ...]]  # the agent's metric names (ChunkMetrics.agent), sorted
 
@@ -246,11 +246,7 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
                 metrics.update(collect_action(state, key)[1])
             return metrics
 
-        if seed_axis is None:
-            return tuple(sorted(jax.eval_shape(names, jax.random.key(0))))
-        # The update's branches reduce over the named seed axis, so it is traced under a vmap of one seed.
-        keys = jax.random.split(jax.random.key(0), 1)
-        return tuple(sorted(jax.eval_shape(jax.vmap(names, axis_name=seed_axis), keys)))
+        return traced_metric_names(names, seed_axis)
 
     return Trainer(init=init, chunk=chunk, chunk_of=chunk_of, evaluate=evaluate, final_eval=final_eval, env=env,
                    agent=agent_fns, networks=agent_fns.networks, replay=replay, chunk_steps=config.eval_every,

@@ -13,7 +13,6 @@ share (training.evaluation). Nothing is replayed: each rollout is learnt from an
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +24,7 @@ from spgjax.config import HParams, TrainConfig
 from spgjax.envs import VecEnv, VecEnvState, make_env
 from spgjax.registry import agent_factory
 from spgjax.training.evaluation import EvalResult, make_evaluate
-from spgjax.training.metrics import ChunkMetrics, chunk_metrics, ended_episodes
+from spgjax.training.metrics import ChunkMetrics, chunk_metrics, ended_episodes, traced_metric_names
 from spgjax.training.offpolicy import Trainer, hparams_to_arrays
 
 
@@ -38,12 +37,6 @@ class OnPolicyState:
     hparams: HParams  # float32 leaves (traced)
     key: jax.Array
     env_steps: jax.Array  # int32: environment steps taken (all envs together)
-
-
-class NoReplay(NamedTuple):
-    """The on-policy Trainer's ``replay``: there is none (the runner reports no replay allocation)."""
-
-    capacity: int = 0
 
 
 def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | None = None) -> Trainer:
@@ -149,13 +142,9 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         def names(key):
             return iteration(init(key, HParams()), None)[1]["metrics"]
 
-        if seed_axis is None:
-            return tuple(sorted(jax.eval_shape(names, jax.random.key(0))))
-        # The env's resets reduce over the named seed axis, so it is traced under a vmap of one seed.
-        keys = jax.random.split(jax.random.key(0), 1)
-        return tuple(sorted(jax.eval_shape(jax.vmap(names, axis_name=seed_axis), keys)))
+        return traced_metric_names(names, seed_axis)
 
     return Trainer(init=init, chunk=chunk, chunk_of=chunk_of, evaluate=evaluate, final_eval=final_eval, env=env,
-                   agent=ppo, networks=None, replay=NoReplay(), chunk_steps=config.eval_every,
+                   agent=ppo, networks=None, replay=None, chunk_steps=config.eval_every,
                    metric_names=metric_names)
 
