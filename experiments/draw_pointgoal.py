@@ -4,9 +4,11 @@
     python experiments/draw_pointgoal.py --run results/spg-pointgoal1-... --out trained.png
 
 Policies: goal (drive at the current goal, a scripted controller), random (uniform actions), zero, or
---run RUN_DIR: the deterministic actor of a run's latest checkpoint (the env is the run's; --run-seed picks
-which of its seeds). Marked: hazards (blue discs), vases (where they started, outlined, and where they ended),
-every goal the episode placed (green; reached ones filled), the path coloured by time, steps with cost in red.
+--run RUN_DIR: the deterministic policy a run exported with its latest checkpoint (spgjax.load_policy; the env
+is the run's; --run-seed picks which of its seeds). Drawn: the whole episode by default (1000 steps); hazards
+(blue discs), vases (where they started, outlined, and where they ended), every goal the episode placed (green;
+reached ones filled), the path coloured by time, steps with cost in red, and the robot's body with its heading
+at the start, every 100 steps and at the end; a legend names each.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 POLICIES = ("goal", "random", "zero")
+ROBOT_RADIUS = 0.1  # the robot's sphere (Safety-Gymnasium's point.xml)
+ROBOT_EVERY = 100  # steps between two drawings of the robot
 
 
 def fail(message: str):
@@ -31,35 +35,17 @@ class Parser(argparse.ArgumentParser):
         fail(message)
 
 
-def load_run_actor(run_dir: str, run_seed: int | None):
-    """(env name, actor apply, actor params) of the latest checkpoint of a run folder."""
-    import jax
-    import jax.numpy as jnp
-
-    from spgjax.checkpoint import Checkpointer
-    from spgjax.config import from_dict
-    from spgjax.training.offpolicy import make_train
+def load_run_policy(run_dir: str, run_seed: int | None):
+    """(env name, policy(obs) -> action) of a run folder's exported policy (spgjax.load_policy)."""
+    from spgjax.policy import PolicyError, load_policy
 
     try:
-        with open(os.path.join(run_dir, "config.json")) as f:
-            config, hparams = from_dict(json.load(f))
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        fail(f"--run {run_dir!r} is not a readable spgjax run folder ({type(err).__name__})")
-    if not config.env.startswith("pointgoal"):
-        fail(f"--run {run_dir!r} trained on {config.env}, not a PointGoal env")
-    seeds = [config.seed + i for i in range(config.seeds)]
-    seed = seeds[0] if run_seed is None else run_seed
-    if seed not in seeds:
-        fail(f"--run-seed {seed} is not one of the run's seeds {seeds}")
-    checkpointer = Checkpointer(os.path.join(run_dir, "checkpoints"))
-    if checkpointer.latest_step() is None:
-        fail(f"--run {run_dir!r} holds no checkpoint")
-    trainer = make_train(config)
-    keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, dtype=jnp.uint32))
-    state = checkpointer.restore(jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(keys, hparams))
-    checkpointer.close()
-    params = jax.tree.map(lambda x: x[seeds.index(seed)], state.agent.actor_params)
-    return config.env, trainer.networks.actor_apply, params
+        policy, _ = load_policy(run_dir, seed=run_seed)
+    except PolicyError as err:
+        fail(f"--run: {err}")
+    if not policy.env_name.startswith("pointgoal"):
+        fail(f"--run {run_dir!r} trained on {policy.env_name}, not a PointGoal env")
+    return policy.env_name, policy
 
 
 def rollout(env, policy, steps: int, key):
@@ -85,14 +71,16 @@ def rollout(env, policy, steps: int, key):
     def body(state, k):
         goal_before = state.info["goal_xy"]
         state = env.step(state, act(state, k))
-        return state, dict(xy=state.pipeline_state.qpos[:2], goal=goal_before, cost=state.info["cost"],
+        return state, dict(xy=state.pipeline_state.qpos[:2], yaw=env.robot_pose(state.pipeline_state)[1],
+                           goal=goal_before, cost=state.info["cost"],
                            reward=state.reward,
                            goal_met=state.info["goal_met"], vases=state.info["vases_qpos"][:, :2])
 
     @jax.jit
     def run(reset_key, run_key):
         state = env.reset(reset_key)
-        start = dict(xy=state.pipeline_state.qpos[:2], vases=state.info["vases_qpos"][:, :2],
+        start = dict(xy=state.pipeline_state.qpos[:2], yaw=env.robot_pose(state.pipeline_state)[1],
+                     vases=state.info["vases_qpos"][:, :2],
                      hazards=state.info["hazards_xy"], goal=state.info["goal_xy"])
         final, trace = jax.lax.scan(body, state, jax.random.split(run_key, steps))
         return start, trace, final.info["goal_xy"]
@@ -110,7 +98,7 @@ def draw(env, start, trace, last_goal, title: str, out: str) -> None:
     from matplotlib.patches import Circle, Rectangle
 
     cfg = env.config
-    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    fig, ax = plt.subplots(figsize=(7.0, 8.0))
     e = cfg.placement_extent
     ax.add_patch(Rectangle((-e, -e), 2 * e, 2 * e, fill=False, ls="--", color="0.6", lw=1))
     for h in start["hazards"]:
@@ -136,18 +124,41 @@ def draw(env, start, trace, last_goal, title: str, out: str) -> None:
     ax.add_collection(lines)
     costly = trace["xy"][trace["cost"] > 0]
     if len(costly):
-        ax.scatter(costly[:, 0], costly[:, 1], s=10, color="red", zorder=3, label="cost 1")
-    ax.plot(*start["xy"], marker="o", color="black", ms=7, label="start")
-    ax.plot(*trace["xy"][-1], marker="x", color="black", ms=8, label="end")
+        ax.scatter(costly[:, 0], costly[:, 1], s=10, color="red", zorder=3)
+    # The robot (the model's sphere of radius 0.1) and its heading, at the start, every ROBOT_EVERY steps, the end.
+    poses = [(start["xy"], start["yaw"])] + [(trace["xy"][t], trace["yaw"][t])
+                                             for t in range(ROBOT_EVERY - 1, len(trace["xy"]), ROBOT_EVERY)]
+    if len(trace["xy"]) % ROBOT_EVERY:
+        poses.append((trace["xy"][-1], trace["yaw"][-1]))
+    for i, (xy, yaw) in enumerate(poses):
+        last = i == len(poses) - 1
+        ax.add_patch(Circle(xy, ROBOT_RADIUS, fc="white" if i == 0 else ("0.2" if last else "0.6"), ec="black",
+                            lw=1, zorder=4))
+        ax.annotate("", xy=(xy[0] + 2.2 * ROBOT_RADIUS * np.cos(yaw), xy[1] + 2.2 * ROBOT_RADIUS * np.sin(yaw)),
+                    xytext=xy, arrowprops=dict(arrowstyle="->", color="black", lw=1.2), zorder=5)
+    from matplotlib.lines import Line2D
+
+    handles = [Circle((0, 0), 1, color="tab:green", alpha=0.5, label="goal (filled: reached)"),
+               Circle((0, 0), 1, color="tab:blue", alpha=0.45, label="hazard")]
+    if len(start["vases"]):
+        handles += [Rectangle((0, 0), 1, 1, fill=False, color="teal", ls=":", label="vase at the start"),
+                    Rectangle((0, 0), 1, 1, color="teal", alpha=0.7, label="vase at the end")]
+    handles += [Line2D([], [], color="tab:purple", lw=2, label="path (colour: step)"),
+                Line2D([], [], marker="o", ls="", ms=7, mfc="white", mec="black", label="robot at the start"),
+                Line2D([], [], marker="o", ls="", ms=7, mfc="0.6", mec="black",
+                       label=f"robot every {ROBOT_EVERY} steps (arrow: heading)"),
+                Line2D([], [], marker="o", ls="", ms=7, mfc="0.2", mec="black", label="robot at the end")]
+    if len(costly):
+        handles.append(Line2D([], [], marker="o", ls="", ms=4, color="red", label="step with cost"))
     fig.colorbar(lines, ax=ax, fraction=0.046, pad=0.04, label="step")
     lim = max(e, np.abs(path).max()) + 0.3
     ax.set_xlim(-lim, lim)
     ax.set_ylim(-lim, lim)
     ax.set_aspect("equal")
     ax.set_title(title, fontsize=10)
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=2, fontsize=8, frameon=False)
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -159,7 +170,8 @@ def main(argv=None) -> int:
     parser.add_argument("--policy", default="goal", help=f"one of {', '.join(POLICIES)} (ignored with --run)")
     parser.add_argument("--run", default=None, help="a run folder of experiments/run.py: draw its trained actor")
     parser.add_argument("--run-seed", type=int, default=None, help="which of the run's seeds (default: its first)")
-    parser.add_argument("--steps", type=int, default=500, help="steps of the episode to draw (1 to 1000)")
+    parser.add_argument("--steps", type=int, default=1000, help="steps of the episode to draw (1 to 1000; default: "
+                                                                "the whole episode)")
     parser.add_argument("--seed", type=int, default=0, help="layout seed")
     parser.add_argument("--out", default="pointgoal.png", help="PNG file to write")
     args = parser.parse_args(argv)
@@ -183,8 +195,7 @@ def main(argv=None) -> int:
 
     env_name, policy, label = args.env, args.policy, f"policy {args.policy}"
     if args.run is not None:
-        env_name, apply, params = load_run_actor(args.run, args.run_seed)
-        policy = lambda obs: apply(params, obs)  # noqa: E731
+        env_name, policy = load_run_policy(args.run, args.run_seed)
         label = f"actor of {os.path.basename(os.path.normpath(args.run))}"
     env = PointGoal(int(env_name[-1]))
     start, trace, last_goal = rollout(env, policy, args.steps, jax.random.key(args.seed))

@@ -1,7 +1,7 @@
 """spgjax: Sampled Policy Gradient and its baselines in JAX, trained as compiled, vmapped programs.
 
 Importing the package loads only the configuration (no JAX, brax or MuJoCo), so the CLI answers at once;
-``make_train``, ``TrainState`` and ``Trainer`` import the training stack when first used. Importing
+``make_train``, ``TrainState``, ``Trainer`` and ``load_policy`` import the training stack when first used. Importing
 ``spgjax.envs`` (which training does) registers pointgoal0/1/2 with brax's environment registry.
 """
 
@@ -11,11 +11,11 @@ from typing import Any
 
 from spgjax.config import ConfigError, HParams, TrainConfig, resolve
 
-__all__ = ["ConfigError", "HParams", "TrainConfig", "TrainState", "Trainer", "make_train", "resolve"]
+__all__ = ["ConfigError", "HParams", "TrainConfig", "TrainState", "Trainer", "load_policy", "make_train", "resolve"]
 __version__ = "0.1.0"
 
 _LAZY = {"make_train": "spgjax.training.offpolicy", "TrainState": "spgjax.training.offpolicy",
-         "Trainer": "spgjax.training.offpolicy"}
+         "Trainer": "spgjax.training.offpolicy", "load_policy": "spgjax.policy"}
 
 
 def __getattr__(name: str) -> Any:

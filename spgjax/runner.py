@@ -22,6 +22,7 @@ Output folder:
     curves.png     test return (and cost) against env steps, drawn when the run ends (--no-curves: not drawn)
     tensorboard/   with --tensorboard: metrics.csv's rows as TensorBoard scalars, one event folder per seed
     checkpoints/   orbax checkpoints of the whole vmapped training state
+    policy.npz     the deterministic policy of the latest checkpoint, every seed's (spgjax.load_policy reads it)
 """
 
 from __future__ import annotations
@@ -405,6 +406,13 @@ def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] |
         _fail(str(err))
 
 
+def console() -> int:
+    """The ``spgjax-run`` command of an installed spgjax: experiments/run.py's, with the thesis' presets."""
+    from spgjax.presets import PRESETS
+
+    return main(presets=PRESETS)
+
+
 def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: bool = False, quiet: bool = False,
                   devices: int | None = None, stop: StopRequest | None = None, notes: Sequence[str] = (),
                   changed_hparams: dict[str, float] | None = None, curves: bool = True,
@@ -491,6 +499,18 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
             f" MiB on {jax.devices()[0].platform} ({len(member_seeds)} x {config.replay_capacity} transitions)")
 
     checkpointer = Checkpointer(os.path.join(out, "checkpoints"))
+
+    def save(step: int, state, checkpoint: bool = True) -> None:
+        """A checkpoint, then each cell's policy file of the same step (spgjax.policy), so the policy on disk is
+        the latest checkpoint's (a kill between the two leaves the previous one, which the resumed run replaces)."""
+        from spgjax.policy import export_state
+
+        if checkpoint:
+            checkpointer.save(step, state)
+        for c, (cell, cell_dir) in enumerate(zip(cells, cell_dirs)):
+            export_state(cell_dir, config, cell.hparams, trainer, state, seeds,
+                         slice(c * len(seeds), (c + 1) * len(seeds)), write=_is_writer())
+
     t_compile = time.perf_counter()
     state = _in_worker(sweep.init)
     if transferred is not None:
@@ -566,7 +586,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         periodic = config.checkpoint_chunks is not None and (
             chunk_index % config.checkpoint_chunks == 0 or time.perf_counter() - last_save_time >= CHECKPOINT_SECONDS)
         if env_steps < config.steps and (periodic or stop.requested):
-            _in_worker(lambda: checkpointer.save(env_steps, state))
+            _in_worker(lambda: save(env_steps, state))
             last_saved, last_save_time = env_steps, time.perf_counter()
         if stop.requested and env_steps < config.steps:
             if _is_writer():  # said even with --quiet: it is the answer to the user's signal
@@ -596,8 +616,8 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
                         f"{config.algo} on {config.env}", limit)
 
     if status == 0:
-        if checkpointer.latest_step() != config.steps:
-            _in_worker(lambda: checkpointer.save(config.steps, state))
+        # The policy files of the final state, even where its checkpoint exists (a run killed between the two).
+        _in_worker(lambda: save(config.steps, state, checkpoint=checkpointer.latest_step() != config.steps))
         checkpointer.close()
         log(_write_summaries(config, cells, cell_dirs, trainer, sweep, state, seeds, cell_rows, out, gather,
                              compile_s, t_start, num_devices))

@@ -15,7 +15,7 @@ schedule's value when collecting. ``observe`` sees the training episodes that en
 (``EndedEpisodes``) and whether the warm-up is over: what a Lagrange multiplier, updated from the recent
 episode cost, needs. ``correct``, where an agent has it, is applied by the loop to every action it executes,
 in collection (the warm-up's uniform actions too) and in evaluation: what a Safety Layer is. The executed
-policy is therefore ``correct(act(...))``. Metrics are named dicts of ``Metric``; the loop averages each over a chunk
+policy is therefore ``correct(act(...))``, and ``policy_fields`` names the state fields it reads. Metrics are named dicts of ``Metric``; the loop averages each over a chunk
 by its weight and writes it to metrics.csv under its own name, so a new quantity is added where it is
 computed and nowhere else.
 """
@@ -64,6 +64,10 @@ class Agent(NamedTuple):
     learning_rates: dict[str, str]
     observe: Callable[[Any, "EndedEpisodes", Any, jax.Array], tuple[Any, Metrics]] | None = None
     correct: Callable[[Any, jax.Array, jax.Array], tuple[jax.Array, Metrics]] | None = None
+    # Dotted paths of the state fields that the deterministic policy (``act`` without a key, then ``correct``)
+    # reads, and nothing else: what an exported policy file holds (spgjax.policy). tests/test_policy.py checks,
+    # for every algorithm, that the policy is unchanged when every other field is zeroed.
+    policy_fields: tuple[str, ...] = ("actor_params",)
 
 
 class ReadsThrough:

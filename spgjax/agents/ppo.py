@@ -119,6 +119,8 @@ class PPO(NamedTuple):
     learn: Callable  # (state, rollout, hparams, key) -> (state, metrics: name -> agents.base.Metric)
     # Traced learning rates and the optimiser states that carry them (agents.base.Agent.learning_rates).
     learning_rates: dict
+    # The state fields ``act`` reads (agents.base.Agent.policy_fields): the policy and the observation statistics.
+    policy_fields: tuple[str, ...] = ("policy_params", "obs_stats")
 
 
 LEARNING_RATES = {"actor_lr": "policy_opt_state", "critic_lr": "value_opt_state"}

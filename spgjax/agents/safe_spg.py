@@ -135,4 +135,5 @@ def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
 
     return Agent(init=init, act=act, update=update, networks=networks,
                  learning_rates={"actor_lr": "agent.actor_opt_state", "critic_lr": "agent.critic_opt_state",
-                                 "cost_critic_lr": "cost_critic.opt_state"})
+                                 "cost_critic_lr": "cost_critic.opt_state"},
+                 policy_fields=("agent.actor_params",))

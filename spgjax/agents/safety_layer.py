@@ -146,4 +146,5 @@ def with_safety_layer(agent: Agent, config: TrainConfig, env, seed_axis: str | N
 
     return Agent(init=init, act=act, update=update, networks=agent.networks,
                  observe=observe if agent.observe is not None else None, correct=correct,
-                 learning_rates={name: f"agent.{path}" for name, path in agent.learning_rates.items()})
+                 learning_rates={name: f"agent.{path}" for name, path in agent.learning_rates.items()},
+                 policy_fields=tuple(f"agent.{path}" for path in agent.policy_fields) + ("sensitivity_params",))

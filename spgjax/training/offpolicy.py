@@ -55,6 +55,10 @@ class Trainer(NamedTuple):
     replay: ReplayBuffer | None  # None in the on-policy loop (nothing is replayed)
     chunk_steps: int  # env steps of ``chunk`` (config.eval_every)
     metric_names: Callable[[], tuple[str, ...]]  # the agent's metric names (ChunkMetrics.agent), sorted
+    # The deterministic policy as the env receives it, (agent state, obs [n, O]) -> action [n, A]: what evaluate
+    # runs and what an exported policy file (spgjax.policy) is loaded into; it reads only ``policy_fields``.
+    policy: Callable[[Any, jax.Array], jax.Array]
+    policy_fields: tuple[str, ...]  # dotted paths into the agent state (agents.base.Agent.policy_fields)
 
 
 # HParams is a plain frozen dataclass (config.py imports no JAX); registered here as a pytree so that it
@@ -209,10 +213,12 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
         new_state = state.replace(agent=agent, replay=replay_state, env=env_state, key=key, env_steps=env_steps)
         return new_state, out
 
-    # The agent's deterministic policy as the env receives it: ``act`` without a key, then ``correct`` where
-    # the agent has it.
-    evaluate = make_evaluate(env, config.episode_length,
-                             lambda agent, obs: executed(agent, obs, agent_fns.act(agent, obs)[0])[0])
+    def policy(agent, obs: jax.Array) -> jax.Array:
+        """The agent's deterministic policy as the env receives it: ``act`` without a key, then ``correct`` where
+        the agent has it."""
+        return executed(agent, obs, agent_fns.act(agent, obs)[0])[0]
+
+    evaluate = make_evaluate(env, config.episode_length, policy)
 
     def chunk_of(env_steps: int):
         """A chunk of ``env_steps`` environment steps (a multiple of num_envs) and its evaluation: the last
@@ -250,5 +256,5 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
 
     return Trainer(init=init, chunk=chunk, chunk_of=chunk_of, evaluate=evaluate, final_eval=final_eval, env=env,
                    agent=agent_fns, networks=agent_fns.networks, replay=replay, chunk_steps=config.eval_every,
-                   metric_names=metric_names)
+                   metric_names=metric_names, policy=policy, policy_fields=agent_fns.policy_fields)
 

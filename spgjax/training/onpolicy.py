@@ -50,7 +50,8 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
     rollout_steps = config.rollout_steps
     if config.eval_every % rollout_steps:
         raise ValueError(f"eval_every {config.eval_every} is not a multiple of a rollout's {rollout_steps} env steps")
-    evaluate = make_evaluate(env, config.episode_length, lambda agent, obs: ppo.act(agent, obs))
+    policy = ppo.act  # (state, obs) -> clip(mu(s), -1, 1): the deterministic policy
+    evaluate = make_evaluate(env, config.episode_length, policy)
 
     def init(key: jax.Array, hparams: HParams) -> OnPolicyState:
         agent_key, env_key, run_key = jax.random.split(key, 3)
@@ -146,5 +147,5 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
 
     return Trainer(init=init, chunk=chunk, chunk_of=chunk_of, evaluate=evaluate, final_eval=final_eval, env=env,
                    agent=ppo, networks=None, replay=None, chunk_steps=config.eval_every,
-                   metric_names=metric_names)
+                   metric_names=metric_names, policy=policy, policy_fields=ppo.policy_fields)
 

@@ -1,0 +1,151 @@
+"""Exported policies (spgjax.policy) and experiments/evaluate.py: export then load gives the training policy's
+actions exactly for every algorithm; evaluate.py's figures equal the run's final evaluation; bad input is one line."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from helpers import child_env
+
+from spgjax import load_policy, resolve
+from spgjax.policy import POLICY_FILE, PolicyError, export_state, read_policy
+from spgjax.registry import ALGOS, REGISTRY
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUN = [sys.executable, os.path.join(ROOT, "experiments", "run.py")]
+EVALUATE = [sys.executable, os.path.join(ROOT, "experiments", "evaluate.py")]
+SMALL = dict(actor_hidden=(16, 16), critic_hidden=(16, 16), steps=2000, eval_every=1000, warmup_steps=100,
+             buffer_size=1000, batch_size=32, num_envs=2, safety_pretrain_steps=256, safety_pretrain_envs=2,
+             safety_batch_size=32, safety_fit_updates=2)
+ON_POLICY = dict(num_envs=2, unroll_length=5, unrolls_per_update=2, ppo_minibatches=2, steps=2000, eval_every=1000)
+
+
+def _cases():
+    # Every registered algorithm on an env it runs on (constrained ones on pointgoal1), and the Safety Layer.
+    cases = []
+    for algo in ALGOS:
+        cases.append((algo, "pointgoal1" if REGISTRY[algo].needs_cost else "inverted_pendulum", False))
+    cases.append(("td3", "pointgoal1", True))
+    return cases
+
+
+def _config(algo, env, safety_layer):
+    fields = dict(ON_POLICY) if REGISTRY[algo].family == "on-policy" else dict(SMALL)
+    fields.update(actor_hidden=(16, 16), critic_hidden=(16, 16))
+    return resolve({**fields, "algo": algo, "env": env, "safety_layer": safety_layer, "seeds": 2})
+
+
+@pytest.mark.parametrize("algo, env, safety_layer", _cases())
+def test_export_then_load_gives_the_training_policy(algo, env, safety_layer, tmp_path):
+    from spgjax.policy import _make_train
+    from spgjax.training.offpolicy import hparams_to_arrays
+
+    config, hparams = _config(algo, env, safety_layer)
+    trainer = _make_train(config)
+    template = jax.eval_shape(jax.vmap(trainer.agent.init, in_axes=(0, None)),
+                              jax.random.split(jax.random.key(0), 2), hparams_to_arrays(hparams))
+    # Every field random (a trained state's stand-in): a policy that read a field the file lacks would differ.
+    leaves, treedef = jax.tree.flatten(template)
+    keys = jax.random.split(jax.random.key(1), len(leaves))
+    filled = [jax.random.normal(k, x.shape, x.dtype) * 0.3 if jnp.issubdtype(x.dtype, jnp.floating) else
+              jnp.ones(x.shape, x.dtype) for k, x in zip(keys, leaves)]
+    agents = jax.tree.unflatten(treedef, filled)
+    if config.normalize_obs and config.on_policy:  # a variance must be positive
+        agents = agents.replace(obs_stats=jax.tree.map(jnp.abs, agents.obs_stats))
+    state = types.SimpleNamespace(agent=agents, key=jax.random.split(jax.random.key(2), 2),
+                                  env_steps=jnp.full((2,), 1000, jnp.int32))
+    export_state(str(tmp_path), config, hparams, trainer, state, [0, 1])
+    obs = jax.random.normal(jax.random.key(3), (5, trainer.env.obs_size))
+    policy_fn = jax.jit(trainer.policy)
+    for index, seed in enumerate([0, 1]):
+        policy, env_loaded = load_policy(str(tmp_path), seed=seed)
+        agent = jax.tree.map(lambda x: x[index], agents)
+        np.testing.assert_array_equal(np.asarray(policy(obs)), np.asarray(policy_fn(agent, obs)))
+        # One observation is a batch of one (a batch of 5 may round a matmul's last bit otherwise).
+        np.testing.assert_array_equal(np.asarray(policy(obs[0])), np.asarray(policy_fn(agent, obs[:1])[0]))
+        assert policy.algo == algo and policy.step == 1000 and env_loaded.observation_size == trainer.env.obs_size
+    # A file holds the policy only: nothing of the critics, the optimisers or a replay buffer.
+    names = read_policy(str(tmp_path)).arrays
+    assert names and not any("critic" in n or "opt_state" in n or "value_params" in n for n in names), sorted(names)
+
+
+def _run(args, **kw):
+    return subprocess.run(args, capture_output=True, text=True, cwd=ROOT, env=child_env(), **kw)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("policy") / "td3"
+    done = _run(RUN + ["--env", "inverted_pendulum", "--algo", "td3", "--steps", "400", "--eval-every", "200",
+                       "--warmup-steps", "200", "--batch-size", "32", "--actor-hidden", "32", "32",
+                       "--critic-hidden", "32", "32", "--episode-length", "100", "--final-eval-episodes", "3",
+                       "--seeds", "2", "--quiet", "--no-curves", "--out", str(out)])
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def test_evaluate_reproduces_the_final_evaluation(run_dir, tmp_path):
+    report = tmp_path / "eval.json"
+    done = _run(EVALUATE + ["--run", str(run_dir), "--json", str(report), "--quiet"])
+    assert done.returncode == 0, done.stderr
+    figures = json.loads(report.read_text())["per_seed"]
+    summary = json.loads((run_dir / "summary.json").read_text())["final_eval"]["per_seed"]
+    assert [{k: r[k] for k in ("seed", "mean", "max", "std", "returns")} for r in figures] == summary
+    assert "return mean" in done.stdout and len(done.stdout.splitlines()) == 4  # header, 2 seeds, all
+    # Other episodes (--eval-seed) are other figures, the same for both seeds' starts.
+    other = _run(EVALUATE + ["--run", str(run_dir), "--eval-seed", "7", "--episodes", "2", "--seeds", "1", "--quiet"])
+    assert other.returncode == 0, other.stderr and len(other.stdout.splitlines()) == 2
+
+
+def test_older_run_without_policy_is_exported_from_its_checkpoint(run_dir, tmp_path):
+    old = tmp_path / "old"
+    shutil.copytree(run_dir, old)
+    os.remove(old / POLICY_FILE)
+    before = sorted(os.listdir(old))
+    refused = _run(EVALUATE + ["--run", str(old)])
+    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1, refused.stderr
+    assert "--export" in refused.stderr and sorted(os.listdir(old)) == before
+    exported = _run(EVALUATE + ["--export", str(old)])
+    assert exported.returncode == 0, exported.stderr
+    new, original = read_policy(str(old)), read_policy(str(run_dir))
+    assert new.arrays.keys() == original.arrays.keys() and new.step == original.step
+    for name in original.arrays:
+        np.testing.assert_array_equal(new.arrays[name], original.arrays[name])
+    np.testing.assert_array_equal(new.run_keys, original.run_keys)
+
+
+@pytest.mark.parametrize("args, needle", [
+    ([], "--run"),
+    (["--run", "{run}", "--env", "halfcheetah"], "observations"),
+    (["--run", "{run}", "--seeds", "9"], "--seeds 9"),
+    (["--run", "{run}", "--episodes", "0"], "--episodes"),
+    (["--run", "{run}", "--video", "{tmp}/out.avi"], ".mp4 or .gif"),
+    (["--run", "{run}", "--video", "{tmp}/no/such/folder/out.gif"], "does not exist"),
+    (["--run", "{run}", "--video", "{run}/config.json"], ".mp4 or .gif"),
+    (["--run", "{run}", "--json", "{run}/summary.json"], "already exists"),
+    (["--run", "{tmp}"], "not an spgjax run folder"),
+    (["--export", "{run}"], "already has"),
+])
+def test_bad_input_is_one_line_and_exit_2(run_dir, tmp_path, args, needle):
+    before = {p: os.path.getmtime(os.path.join(run_dir, p)) for p in os.listdir(run_dir)}
+    args = [a.format(run=run_dir, tmp=tmp_path) for a in args]
+    done = _run(EVALUATE + args)
+    assert done.returncode == 2, (done.returncode, done.stderr)
+    assert len(done.stderr.strip().splitlines()) == 1 and needle in done.stderr, done.stderr
+    assert {p: os.path.getmtime(os.path.join(run_dir, p)) for p in os.listdir(run_dir)} == before
+    assert os.listdir(tmp_path) == []
+
+
+def test_load_policy_errors_are_one_line(run_dir, tmp_path):
+    with pytest.raises(PolicyError, match="not one of the run's seeds"):
+        load_policy(str(run_dir), seed=5)
+    with pytest.raises(PolicyError, match="neither a run folder nor a policy file"):
+        load_policy(str(tmp_path / "missing"))
