@@ -217,10 +217,10 @@ def _watch(args, rebuilt, agents, keys, episodes: int, expected_return: float, s
     note = (f"return {episode_return:.2f} over {steps} steps" if steps < config.episode_length else
             f"return {episode_return:.2f} (the table's episode 0: {expected_return:.2f})")
     if args.video is not None:
-        from spgjax.render import frames, write_video
+        from spgjax.render import frames, video_fps, write_video
 
         images = frames(rebuilt.vec_env, states, args.width, args.height)
-        write_video(args.video, images, fps=_fps(rebuilt.vec_env))
+        write_video(args.video, images, fps=video_fps(rebuilt.vec_env))
         log(f"{PROG}: wrote {args.video} ({len(images)} frames, seed {seed}, episode 0: {note})")
     if args.html is not None:
         from spgjax.render import brax_html
@@ -231,14 +231,6 @@ def _watch(args, rebuilt, agents, keys, episodes: int, expected_return: float, s
         os.replace(args.html + ".tmp", args.html)
         log(f"{PROG}: wrote {args.html} (seed {seed}, episode 0: {note}; brax's viewer loads its scripts from "
             "public CDNs when opened)")
-
-
-def _fps(vec_env) -> float:
-    """Frames per second of real time: one frame per control step (brax's env.dt; PointGoal 0.002 s x 10)."""
-    try:
-        return 1.0 / float(vec_env.env.dt)
-    except (AttributeError, TypeError, ZeroDivisionError):
-        return 50.0
 
 
 def episode_states(vec_env, policy, agent, key, episodes: int, steps: int):

@@ -35,6 +35,13 @@ TESTED: dict[str, tuple[str, ...]] = {
 }
 
 
+# Optional packages (the gym, video and test extras), checked only where installed: a missing one is not drift.
+OPTIONAL: dict[str, tuple[str, ...]] = {
+    "gymnasium": ("1.4",),  # spgjax.gym; 1.4.0 in the development venv, 2026-12-17
+    "imageio": ("2.38",),  # evaluate.py --video .mp4; 2.38.2
+}
+
+
 def release_line(version: str) -> str:
     """'4.0.1' -> '4.0'; '0.10.2.dev1' -> '0.10'; '3' -> '3.0'."""
     match = re.match(r"(\d+)(?:\.(\d+))?", version)
@@ -53,8 +60,10 @@ def installed(package: str) -> str | None:
 def drift() -> list[tuple[str, str | None]]:
     """(package, installed version or None) for each package outside its tested release lines."""
     out = []
-    for package, lines in TESTED.items():
+    for package, lines in {**TESTED, **OPTIONAL}.items():
         version = installed(package)
+        if version is None and package in OPTIONAL:
+            continue
         if version is None or release_line(version) not in lines:
             out.append((package, version))
     return out
@@ -65,7 +74,8 @@ def drift_message() -> str | None:
     drifted = drift()
     if not drifted:
         return None
-    found = ", ".join(f"{p} {v or 'missing'} (tested {'/'.join(l + '.x' for l in TESTED[p])})" for p, v in drifted)
-    pins = " ".join(f"'{p}=={TESTED[p][0]}.*'" for p, _ in drifted)
+    lines = {**TESTED, **OPTIONAL}
+    found = ", ".join(f"{p} {v or 'missing'} (tested {'/'.join(l + '.x' for l in lines[p])})" for p, v in drifted)
+    pins = " ".join(f"'{p}=={lines[p][0]}.*'" for p, _ in drifted)
     return (f"installed versions outside spgjax's tested set: {found}; fix: pip install {pins} "
             "(or run the test suite on the new release and add its line to spgjax/versions.py)")

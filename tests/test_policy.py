@@ -93,16 +93,27 @@ def run_dir(tmp_path_factory):
 
 
 def test_evaluate_reproduces_the_final_evaluation(run_dir, tmp_path):
-    report = tmp_path / "eval.json"
-    done = _run(EVALUATE + ["--run", str(run_dir), "--json", str(report), "--quiet"])
+    from spgjax.render import check_renderer
+
+    report, video = tmp_path / "eval.json", tmp_path / "episode.gif"
+    watch = ["--video", str(video), "--width", "64", "--height", "48"] if check_renderer() is None else []
+    done = _run(EVALUATE + ["--run", str(run_dir), "--json", str(report), "--quiet"] + watch)
     assert done.returncode == 0, done.stderr
     figures = json.loads(report.read_text())["per_seed"]
     summary = json.loads((run_dir / "summary.json").read_text())["final_eval"]["per_seed"]
     assert [{k: r[k] for k in ("seed", "mean", "max", "std", "returns")} for r in figures] == summary
     assert "return mean" in done.stdout and len(done.stdout.splitlines()) == 4  # header, 2 seeds, all
-    # Other episodes (--eval-seed) are other figures, the same for both seeds' starts.
-    other = _run(EVALUATE + ["--run", str(run_dir), "--eval-seed", "7", "--episodes", "2", "--seeds", "1", "--quiet"])
-    assert other.returncode == 0, other.stderr and len(other.stdout.splitlines()) == 2
+    if watch:  # episode 0 of seed 0, from the reset to its end (an inverted pendulum falls within 100 steps)
+        from PIL import Image
+
+        with Image.open(video) as gif:
+            assert gif.size == (64, 48) and gif.n_frames > 1
+    # Other episodes (--eval-seed) for one seed, and brax's viewer of its episode 0.
+    page = tmp_path / "episode.html"
+    other = _run(EVALUATE + ["--run", str(run_dir), "--eval-seed", "7", "--episodes", "2", "--seeds", "1",
+                             "--html", str(page), "--quiet"])
+    assert other.returncode == 0, other.stderr
+    assert len(other.stdout.splitlines()) == 2 and "<html" in page.read_text().lower()
 
 
 def test_older_run_without_policy_is_exported_from_its_checkpoint(run_dir, tmp_path):
