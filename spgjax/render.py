@@ -493,6 +493,9 @@ def write_video(path: str | os.PathLike, frames_: Iterable[np.ndarray], fps: flo
                     writer.append_data(image)
             finally:
                 writer.close()
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)  # mkstemp's 0600 would leave the video unreadable to others
         os.replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):
