@@ -205,7 +205,12 @@ def rebuild(file: PolicyFile, env: str | None = None) -> Rebuilt:
         return jnp.zeros(shape, leaf.dtype)
 
     state = jax.tree.map(zeros, template)
-    for field in file.meta["fields"]:
+    absent = [field for field in trainer.policy_fields if field not in file.meta["fields"]]
+    if absent:  # zeros in a field the policy reads would be a wrong policy, not an error
+        raise PolicyError(f"{file.path!r} lacks {absent[0]}, which this spgjax's {config.algo} policy reads (a file "
+                          "of another spgjax version?); delete it and write it again from the run's latest checkpoint with "
+                          "python experiments/evaluate.py --export RUN_DIR")
+    for field in trainer.policy_fields:
         like = get_path(template, field)
         names = _flat(like, field)
         missing = [name for name in names if name not in file.arrays]
@@ -306,9 +311,9 @@ def export_state(out: str, config: TrainConfig, hparams: HParams, trainer, state
     members = members or slice(None)
     picked = {field: jax.tree.map(lambda x: x[members], _get(state.agent, field)) for field in trainer.policy_fields}
     arrays = policy_arrays(gather(picked))
-    keys = gather(state.key)[members]
-    key_data = np.asarray(jax.random.key_data(keys))
-    impl = str(jax.random.key_impl(keys))
+    # Keys travel as their data: gathering across processes (jax.distributed) goes through numpy, which holds no keys.
+    key_data = np.asarray(gather(jax.random.key_data(state.key)))[members]
+    impl = str(jax.random.key_impl(state.key))
     step = int(np.asarray(gather(state.env_steps)).reshape(-1)[0])
     path = os.path.join(out, POLICY_FILE)
     if write:

@@ -162,6 +162,7 @@ def test_kill_and_resume_gives_identical_results(tmp_path):
     assert resumed.returncode == 0, resumed.stderr
     assert (out / "summary.json").read_text() == (tmp_path / "full" / "summary.json").read_text()
     assert _table(out / "metrics.csv") == _table(tmp_path / "full" / "metrics.csv")
+    _same_policy(out, tmp_path / "full")
 
 
 def test_resume_rejects_static_flags(tmp_path):
@@ -239,3 +240,20 @@ def test_grid_cells_are_runs_of_their_own_and_resume_together(tmp_path):
     for name in cells:
         assert _table(out / name / "metrics.csv") == _table(tmp_path / "whole" / name / "metrics.csv")
         assert (out / name / "summary.json").read_text() == (tmp_path / "whole" / name / "summary.json").read_text()
+        _same_policy(out / name, tmp_path / "whole" / name)
+    # Each cell's policy file holds its own hyperparameters and its two seeds; the grid folder has none.
+    from spgjax.policy import read_policy
+
+    policy = read_policy(str(tmp_path / "whole" / cells[1]))
+    assert policy.hparams.gamma == 0.5 and policy.seeds == [0, 1] and policy.step == 400
+    assert not (tmp_path / "whole" / "policy.npz").exists()
+
+
+def _same_policy(a, b):
+    """Two run folders' policy.npz hold the same arrays (and the same step, seeds and configuration)."""
+    import numpy as np
+
+    with np.load(a / "policy.npz") as x, np.load(b / "policy.npz") as y:
+        assert sorted(x.files) == sorted(y.files)
+        for name in x.files:
+            np.testing.assert_array_equal(x[name], y[name])

@@ -29,9 +29,12 @@ ON_POLICY = dict(num_envs=2, unroll_length=5, unrolls_per_update=2, ppo_minibatc
 
 
 def _cases():
-    # Every registered algorithm on an env it runs on (constrained ones on pointgoal1), and the Safety Layer.
+    # Every registered algorithm on an env it runs on (constrained ones on pointgoal1), and the Safety Layer; DDPG-Lag
+    # is TD3-Lag's agent on other networks, left out to save the suite a PointGoal build.
     cases = []
     for algo in ALGOS:
+        if algo == "ddpg-lag":  # td3-lag's state and policy fields (agents/lagrangian.py) on DDPG's networks
+            continue
         cases.append((algo, "pointgoal1" if REGISTRY[algo].needs_cost else "inverted_pendulum", False))
     cases.append(("td3", "pointgoal1", True))
     return cases
@@ -160,3 +163,12 @@ def test_load_policy_errors_are_one_line(run_dir, tmp_path):
         load_policy(str(run_dir), seed=5)
     with pytest.raises(PolicyError, match="neither a run folder nor a policy file"):
         load_policy(str(tmp_path / "missing"))
+    # A file without a field the policy reads is refused (zeros there would be a wrong policy, silently).
+    with np.load(run_dir / POLICY_FILE) as data:
+        entries = {name: data[name] for name in data.files}
+    meta = json.loads(str(entries["__spgjax__"]))
+    meta["fields"] = []
+    entries["__spgjax__"] = np.asarray(json.dumps(meta))
+    np.savez(tmp_path / "partial.npz", **{k: v for k, v in entries.items() if not k.startswith("actor_params")})
+    with pytest.raises(PolicyError, match="lacks actor_params"):
+        load_policy(str(tmp_path / "partial.npz"))
