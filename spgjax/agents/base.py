@@ -66,7 +66,7 @@ class Agent(NamedTuple):
     correct: Callable[[Any, jax.Array, jax.Array], tuple[jax.Array, Metrics]] | None = None
     # Dotted paths of the state fields that the deterministic policy (``act`` without a key, then ``correct``)
     # reads, and nothing else: what an exported policy file holds (spgjax.policy). tests/test_policy.py checks,
-    # for every algorithm, that the policy is unchanged when every other field is zeroed.
+    # for every kind of agent state, that the policy is unchanged when every other field is zeroed.
     policy_fields: tuple[str, ...] = ("actor_params",)
 
 
