@@ -16,7 +16,7 @@ import pytest
 from helpers import child_env
 
 from spgjax import load_policy, resolve
-from spgjax.policy import POLICY_FILE, PolicyError, export_state, read_policy
+from spgjax.policy import POLICY_FILE, Policy, PolicyError, export_state, read_policy, rebuild
 from spgjax.registry import ALGOS, REGISTRY
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -68,15 +68,19 @@ def test_export_then_load_gives_the_training_policy(algo, env, safety_layer, tmp
     export_state(str(tmp_path), config, hparams, trainer, state, [0, 1])
     obs = jax.random.normal(jax.random.key(3), (5, trainer.env.obs_size))
     policy_fn = jax.jit(trainer.policy)
+    # load_policy's steps, the file read and the algorithm rebuilt once for both seeds (a rebuild traces the agent's
+    # init, which for the Safety Layer includes its pretraining: most of this test's time).
+    file = read_policy(str(tmp_path))
+    rebuilt = rebuild(file)
     for index, seed in enumerate([0, 1]):
-        policy, env_loaded = load_policy(str(tmp_path), seed=seed)
+        policy, env_loaded = Policy(rebuilt, file, seed), rebuilt.vec_env.env
         agent = jax.tree.map(lambda x: x[index], agents)
         np.testing.assert_array_equal(np.asarray(policy(obs)), np.asarray(policy_fn(agent, obs)))
         # One observation is a batch of one (a batch of 5 may round a matmul's last bit otherwise).
         np.testing.assert_array_equal(np.asarray(policy(obs[0])), np.asarray(policy_fn(agent, obs[:1])[0]))
         assert policy.algo == algo and policy.step == 1000 and env_loaded.observation_size == trainer.env.obs_size
     # A file holds the policy only: nothing of the critics, the optimisers or a replay buffer.
-    names = read_policy(str(tmp_path)).arrays
+    names = file.arrays
     assert names and not any("critic" in n or "opt_state" in n or "value_params" in n for n in names), sorted(names)
 
 
