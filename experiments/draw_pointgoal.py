@@ -14,7 +14,6 @@ at the start, every 100 steps and at the end; a legend names each.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 

@@ -307,9 +307,11 @@ def export_state(out: str, config: TrainConfig, hparams: HParams, trainer, state
     import jax
 
     from spgjax.sharding import gather
+    from spgjax.trees import get_path
 
     members = members or slice(None)
-    picked = {field: jax.tree.map(lambda x: x[members], _get(state.agent, field)) for field in trainer.policy_fields}
+    picked = {field: jax.tree.map(lambda x: x[members], get_path(state.agent, field))
+              for field in trainer.policy_fields}
     arrays = policy_arrays(gather(picked))
     # Keys travel as their data: gathering across processes (jax.distributed) goes through numpy, which holds no keys.
     key_data = np.asarray(gather(jax.random.key_data(state.key)))[members]
@@ -320,12 +322,6 @@ def export_state(out: str, config: TrainConfig, hparams: HParams, trainer, state
             write_policy(path, config, hparams, arrays, trainer.policy_fields, seeds, step, key_data, impl,
                      trainer.env.obs_size, trainer.env.action_size)
     return path
-
-
-def _get(tree, field: str):
-    from spgjax.trees import get_path
-
-    return get_path(tree, field)
 
 
 def export_from_checkpoint(run_dir: str) -> str:
