@@ -234,32 +234,26 @@ def _watch(args, rebuilt, agents, keys, episodes: int, expected_return: float, s
 
 
 def episode_states(vec_env, policy, agent, key, episodes: int, steps: int):
-    """The states of episode 0 of ``evaluate(agent, key, episodes)`` (training.evaluation): the same vectorised
-    episodes stepped the same way, env 0's brax state kept at every step. Returns (the states from the reset to
-    the episode's end or ``steps``, as a list of host pytrees, and the episode's return over them)."""
+    """The states of episode 0 of ``evaluate(agent, key, episodes)``: the same vectorised episodes stepped the same
+    way (training.evaluation.evaluation_rollout), env 0's brax state kept at every step. Returns (the states from
+    the reset to the episode's end or ``steps``, as a list of host pytrees, and the episode's return over them)."""
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
-    def body(carry, _):
-        env_state, alive, total = carry
-        action = policy(agent, env_state.core.obs)
-        core = jax.vmap(vec_env.env.step)(env_state.core, action)
-        total = total + jnp.where(alive > 0, core.reward, 0.0)
-        alive = alive * (1.0 - core.done)
-        return (env_state.replace(core=core), alive, total), jax.tree.map(lambda x: x[0], core)
+    from spgjax.training.evaluation import evaluation_rollout
+
+    def first(tree):
+        return jax.tree.map(lambda x: x[0], tree)
 
     @jax.jit
     def run(key):
-        start = vec_env.reset(key, episodes)
-        (_, _, total), trace = jax.lax.scan(body, (start, jnp.ones(episodes), jnp.zeros(episodes)), None,
-                                            length=steps)
-        return jax.tree.map(lambda x: x[0], start.core), trace, total[0]
+        returns, _, trace = evaluation_rollout(vec_env, policy, agent, key, episodes, steps, record=first)
+        return first(vec_env.reset(key, episodes).core), trace, returns[0]
 
-    first, trace, total = jax.device_get(run(key))
+    start, trace, total = jax.device_get(run(key))
     done = np.asarray(trace.done)
     length = int(np.argmax(done > 0)) + 1 if np.any(done > 0) else steps
-    states = [first] + [jax.tree.map(lambda x: x[t], trace) for t in range(length)]
+    states = [start] + [jax.tree.map(lambda x: x[t], trace) for t in range(length)]
     return states, float(total)
 
 

@@ -136,6 +136,26 @@ def _check_action(action, shape: tuple[int, ...]) -> np.ndarray:
     return action
 
 
+def _renderer_of(env, name: str):
+    """The ``spgjax.render.Renderer`` of a ``JaxEnv`` or ``JaxVectorEnv`` (made on first use), or None where its
+    render_mode is not "rgb_array"; ``name`` is how gymnasium's message calls it ("env", "envs")."""
+    if env.render_mode != "rgb_array":
+        return None
+    if env.state is None:
+        raise _gym.error.ResetNeeded(f"Cannot call {name}.render() before calling {name}.reset()")
+    if env._renderer is None:
+        from spgjax.render import Renderer
+
+        env._renderer = Renderer(env.vec_env, width=env.width, height=env.height)
+    return env._renderer
+
+
+def _close_renderer(env) -> None:
+    if env._renderer is not None:
+        env._renderer.close()
+        env._renderer = None
+
+
 class JaxEnv(_Env):
     """One JAX environment as a ``gymnasium.Env`` (see the module docstring); built by ``make``.
 
@@ -217,20 +237,11 @@ class JaxEnv(_Env):
 
     def render(self):
         """An RGB frame (uint8 [height, width, 3]) of the current state with ``render_mode="rgb_array"``."""
-        if self.render_mode != "rgb_array":
-            return None
-        if self.state is None:
-            raise _gym.error.ResetNeeded("Cannot call env.render() before calling env.reset()")
-        if self._renderer is None:
-            from spgjax.render import Renderer
-
-            self._renderer = Renderer(self.vec_env, width=self.width, height=self.height)
-        return self._renderer.frame(self.state)
+        renderer = _renderer_of(self, "env")
+        return None if renderer is None else renderer.frame(self.state)
 
     def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        _close_renderer(self)
         super().close()
 
 
@@ -340,23 +351,16 @@ class JaxVectorEnv(_VectorEnv):
 
     def render(self):
         """One RGB frame per env with ``render_mode="rgb_array"`` (a tuple of uint8 [height, width, 3])."""
-        if self.render_mode != "rgb_array":
+        renderer = _renderer_of(self, "envs")
+        if renderer is None:
             return None
-        if self.state is None:
-            raise _gym.error.ResetNeeded("Cannot call envs.render() before calling envs.reset()")
         import jax
 
-        if self._renderer is None:
-            from spgjax.render import Renderer
-
-            self._renderer = Renderer(self.vec_env, width=self.width, height=self.height)
         core = self.state.core
-        return tuple(self._renderer.frame(jax.tree.map(lambda x, i=i: x[i], core)) for i in range(self.num_envs))
+        return tuple(renderer.frame(jax.tree.map(lambda x, i=i: x[i], core)) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        _close_renderer(self)
 
 
 class SafetyToGymnasium(_Wrapper):

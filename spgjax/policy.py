@@ -124,8 +124,9 @@ def policy_path(path: str) -> str:
     if saved.get("cells"):
         raise PolicyError(f"{path!r} is a --grid folder; load one of its cells, e.g. "
                           f"{os.path.join(path, saved['cells'][0])!r}")
-    has_checkpoint = os.path.isdir(os.path.join(path, "checkpoints")) and any(
-        name.isdigit() for name in os.listdir(os.path.join(path, "checkpoints")))
+    from spgjax.runner import checkpoint_steps
+
+    has_checkpoint = bool(checkpoint_steps(path))
     if saved.get("grid_run"):
         raise PolicyError(f"{path!r} is a cell of a --grid run that has saved no checkpoint yet")
     if has_checkpoint:
@@ -332,6 +333,7 @@ def export_from_checkpoint(run_dir: str) -> str:
     import jax.numpy as jnp
 
     from spgjax.checkpoint import Checkpointer
+    from spgjax.runner import OPTIONAL_FIELDS, checkpoint_steps
 
     if not os.path.isdir(run_dir):
         raise PolicyError(f"{run_dir!r} is not a folder")
@@ -347,9 +349,8 @@ def export_from_checkpoint(run_dir: str) -> str:
         raise PolicyError(f"{run_dir!r} belongs to a --grid run; export from checkpoints of a grid is not "
                           "supported: rerun the cell on its own")
     folder = os.path.join(run_dir, "checkpoints")
-    if not os.path.isdir(folder) or not any(name.isdigit() for name in os.listdir(folder)):
+    if not checkpoint_steps(run_dir):
         raise PolicyError(f"{run_dir!r} holds no checkpoint to export a policy from")
-    from spgjax.runner import OPTIONAL_FIELDS
 
     seeds = [config.seed + i for i in range(config.seeds)]
     checkpointer = Checkpointer(folder)
