@@ -531,7 +531,18 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         cell_rows = [[r for r in _read_rows(path) if int(r["step"]) <= step] if os.path.exists(path) else []
                      for path in metrics_paths]
         log(f"spgjax: resumed from step {step}")
-    columns = metric_columns(trainer.env.has_cost, trainer.metric_names())
+    env_steps = int(gather(state.env_steps)[0])
+    compiled = {}
+    if env_steps < config.steps:
+        length = config.chunk_end(env_steps) - env_steps
+        # One trace gives both the program and the agent's metric names (the keys of ChunkMetrics.agent):
+        # tracing a chunk costs a small run.py process more than compiling it, once the compilation is cached.
+        traced = _in_worker(lambda: sweep.chunk_of(length).trace(state))
+        agent_metrics = tuple(sorted(traced.out_info[1].agent))
+        compiled[length] = _in_worker(lambda: traced.lower().compile())
+    else:  # a finished run given --resume: nothing to compile, the names alone are traced
+        agent_metrics = trainer.metric_names()
+    columns = metric_columns(trainer.env.has_cost, agent_metrics)
     for path, rows in zip(metrics_paths, cell_rows):
         _write_rows(path, rows, columns)
     boards = []
@@ -539,11 +550,6 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         from spgjax.plots import TensorBoardLog
 
         boards = [TensorBoardLog(d, seeds, resumed_step=step) for d in cell_dirs]
-    env_steps = int(gather(state.env_steps)[0])
-    compiled = {}
-    if env_steps < config.steps:
-        length = config.chunk_end(env_steps) - env_steps
-        compiled[length] = _in_worker(lambda: sweep.chunk_of(length).lower(state).compile())
     compile_s = time.perf_counter() - t_compile
     log(f"spgjax: compiled in {compile_s:.1f}s")
 

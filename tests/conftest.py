@@ -6,6 +6,13 @@ import tempfile
 
 # Tests run on the CPU and must be reproducible; keep XLA to the cores CI has.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# LLVM's optimisation off in XLA's CPU backend, for the tests' own programs as for the run.py processes they
+# start (helpers.child_env): the tests' programs are small and short, so compiling them dominates, and this
+# takes about a quarter off (a PointGoal jit-and-vmap test 83 s instead of 107 s, 2-core CPU, jax 0.10.2). Every
+# comparison a test makes is between programs compiled alike, or to tolerances far above float32 rounding.
+OPT_FLAG = "--xla_backend_optimization_level=0"
+if OPT_FLAG not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), OPT_FLAG) if f)
 # One persistent compilation cache for the session, shared with the run.py processes the tests start (they
 # inherit the environment): a kill-and-resume or an extension test compiles the same chunk in three processes,
 # and most of a small run's time is its compilation. A loaded executable is the compiled one, so results do not
@@ -15,3 +22,16 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+# The test files whose tests take longest, longest first (pytest --durations, 2-core CPU, 2026-12-17). The suite
+# runs on two workers a file at a time (--dist loadfile in pyproject.toml, so a module's fixtures are built once);
+# the longest files go first so that neither worker is left with a long file at the end.
+LONGEST_FIRST = ("test_pointgoal.py", "test_train.py", "test_cli.py", "test_probes.py", "test_sharding.py",
+                 "test_pointgoal_fixtures.py", "test_policy.py", "test_robust.py", "test_transfer.py", "test_gym.py",
+                 "test_ppo_cli.py", "test_lagrangian.py", "test_suite.py", "test_safe_spg.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: order kept within

@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -117,10 +118,25 @@ def _table(path, drop=("fps",)):
         return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(f)]
 
 
-def test_outputs_extension_and_determinism(tmp_path):
-    args = TINY + ["--steps", "600", "--seeds", "2", "--algo", "ddpg"]
-    a = run(args + ["--out", str(tmp_path / "a")])
-    assert a.returncode == 0, a.stderr
+# DDPG, two seeds, gamma 0.5 and actor lr 1e-3: the plain run of one cell of the grid test below.
+DDPG = TINY + ["--algo", "ddpg", "--seeds", "2", "--gamma", "0.5", "--actor-lr", "0.001"]
+
+
+@pytest.fixture(scope="module")
+def ddpg_run(tmp_path_factory):
+    """A finished 600-step run of DDPG, shared by the tests below (each copies it before changing it): a run.py
+    process of this size costs about 30 s of tracing and compiling on the 2-core CPU, most of such a test."""
+    out = tmp_path_factory.mktemp("ddpg") / "run"
+    result = run(DDPG + ["--steps", "600", "--out", str(out)])
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+def test_outputs_extension_determinism_kill_and_resume(ddpg_run, tmp_path):
+    """A run's outputs; the same command extended, and killed and resumed, give the files of a run asked for the
+    longer length from the start (one test, so that the 1000-step run is trained once for both comparisons). The
+    run is resumed from a copy of its folder: a run folder moved elsewhere continues."""
+    shutil.copytree(ddpg_run, tmp_path / "a")
     for name in ["config.json", "metrics.csv", "summary.json", "checkpoints"]:
         assert (tmp_path / "a" / name).exists()
     rows = _table(tmp_path / "a" / "metrics.csv", drop=())
@@ -137,10 +153,20 @@ def test_outputs_extension_and_determinism(tmp_path):
     # the determinism check (tests/test_train.py checks it within one process).
     longer = run(["--resume", str(tmp_path / "a"), "--steps", "1000", "--quiet"])
     assert longer.returncode == 0, longer.stderr
-    fresh = run(TINY + ["--steps", "1000", "--seeds", "2", "--algo", "ddpg", "--out", str(tmp_path / "c")])
+    # (--checkpoint-every 400: the killed run below has the same configuration, which its policy file records.)
+    whole = DDPG + ["--steps", "1000", "--checkpoint-every", "400"]
+    fresh = run(whole + ["--out", str(tmp_path / "c")])
     assert fresh.returncode == 0, fresh.stderr
     assert _table(tmp_path / "a" / "metrics.csv") == _table(tmp_path / "c" / "metrics.csv")
     assert (tmp_path / "a" / "summary.json").read_text() == (tmp_path / "c" / "summary.json").read_text()
+    # Killed (SIGKILL, no clean-up) once its first checkpoint is complete, then resumed: the same files.
+    out = tmp_path / "killed"
+    kill_at_checkpoint(whole + ["--out", str(out)], out, 400)
+    resumed = run(["--resume", str(out), "--quiet"])
+    assert resumed.returncode == 0, resumed.stderr
+    assert (out / "summary.json").read_text() == (tmp_path / "c" / "summary.json").read_text()
+    assert _table(out / "metrics.csv") == _table(tmp_path / "c" / "metrics.csv")
+    _same_policy(out, tmp_path / "c")
     assert {r["seed"] for r in rows} == {"0", "1"}
     assert {"test_return", "fps", "critic_loss", "actor_loss", "q_mean"} <= set(rows[0])
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
@@ -149,20 +175,7 @@ def test_outputs_extension_and_determinism(tmp_path):
     assert per_seed[0]["max"] == max(per_seed[0]["returns"])
     config = json.loads((tmp_path / "a" / "config.json").read_text())
     assert config["train"]["algo"] == "ddpg" and config["train"]["actor_hidden"] == [32, 32]
-
-
-def test_kill_and_resume_gives_identical_results(tmp_path):
-    args = TINY + ["--steps", "1600", "--checkpoint-every", "400", "--algo", "td3", "--seeds", "2"]
-    full = run(args + ["--out", str(tmp_path / "full")])
-    assert full.returncode == 0, full.stderr
-
-    out = tmp_path / "killed"
-    kill_at_checkpoint(args + ["--out", str(out)], out, 400)
-    resumed = run(["--resume", str(out), "--quiet"])
-    assert resumed.returncode == 0, resumed.stderr
-    assert (out / "summary.json").read_text() == (tmp_path / "full" / "summary.json").read_text()
-    assert _table(out / "metrics.csv") == _table(tmp_path / "full" / "metrics.csv")
-    _same_policy(out, tmp_path / "full")
+    assert config["hparams"]["gamma"] == 0.5
 
 
 def test_resume_rejects_static_flags(tmp_path):
@@ -204,11 +217,11 @@ def test_bool_flags_turn_on_and_off():
     assert resolve(off)[0].search_unroll is False
 
 
-def test_grid_cells_are_runs_of_their_own_and_resume_together(tmp_path):
+def test_grid_cells_are_runs_of_their_own_and_resume_together(ddpg_run, tmp_path):
     """--grid: each combination of traced values is a run folder under --out, trained in the one program beside
-    the others; it equals a plain run of its hyperparameters (up to float32 rounding of the larger vmapped
-    program), and the grid killed at a checkpoint and resumed gives what it gives uninterrupted."""
-    args = TINY + ["--algo", "ddpg", "--steps", "400", "--seeds", "2", "--checkpoint-every", "200",
+    the others; it equals a plain run of its hyperparameters (``ddpg_run``; up to float32 rounding of the larger
+    vmapped program), and the grid killed at a checkpoint and resumed gives what it gives uninterrupted."""
+    args = TINY + ["--algo", "ddpg", "--steps", "600", "--seeds", "2", "--checkpoint-every", "200",
                    "--grid", "gamma=0.9,0.5", "--grid", "actor-lr=0.001"]
     whole = run(args + ["--out", str(tmp_path / "whole")])
     assert whole.returncode == 0, whole.stderr
@@ -216,20 +229,18 @@ def test_grid_cells_are_runs_of_their_own_and_resume_together(tmp_path):
     assert json.loads((tmp_path / "whole" / "config.json").read_text())["cells"] == cells
     summary = json.loads((tmp_path / "whole" / "summary.json").read_text())
     assert list(summary["cells"]) == cells
-    plain = run(TINY + ["--algo", "ddpg", "--steps", "400", "--seeds", "2", "--gamma", "0.5", "--actor-lr", "0.001",
-                        "--out", str(tmp_path / "plain")])
-    assert plain.returncode == 0, plain.stderr
+    plain = ddpg_run
     cell = tmp_path / "whole" / cells[1]
     config = json.loads((cell / "config.json").read_text())
     assert config["hparams"]["gamma"] == 0.5 and config["grid_run"] == ".."
-    plain_train = json.loads((tmp_path / "plain" / "config.json").read_text())["train"]
+    plain_train = json.loads((plain / "config.json").read_text())["train"]
     assert {**config["train"], "checkpoint_every": None} == plain_train
-    grid_rows, plain_rows = _table(cell / "metrics.csv"), _table(tmp_path / "plain" / "metrics.csv")
+    grid_rows, plain_rows = _table(cell / "metrics.csv"), _table(plain / "metrics.csv")
     assert [(r["step"], r["seed"]) for r in grid_rows] == [(r["step"], r["seed"]) for r in plain_rows]
     for g, p in zip(grid_rows, plain_rows):
         assert abs(float(g["critic_loss"]) - float(p["critic_loss"])) <= 1e-3 * abs(float(p["critic_loss"])) + 1e-5
     for g, p in zip(*(json.loads((d / "summary.json").read_text())["final_eval"]["per_seed"]
-                      for d in (cell, tmp_path / "plain"))):
+                      for d in (cell, plain))):
         assert abs(g["mean"] - p["mean"]) <= 1e-3 * abs(p["mean"]) + 1e-3
     out = tmp_path / "killed"
     kill_at_checkpoint(args + ["--out", str(out)], out, 200)
@@ -245,7 +256,7 @@ def test_grid_cells_are_runs_of_their_own_and_resume_together(tmp_path):
     from spgjax.policy import read_policy
 
     policy = read_policy(str(tmp_path / "whole" / cells[1]))
-    assert policy.hparams.gamma == 0.5 and policy.seeds == [0, 1] and policy.step == 400
+    assert policy.hparams.gamma == 0.5 and policy.seeds == [0, 1] and policy.step == 600
     assert not (tmp_path / "whole" / "policy.npz").exists()
 
 

@@ -27,14 +27,16 @@ EXPECTED_WARNINGS = ("Box observation space minimum value is -infinity",
                      "is different from the unwrapped version")
 
 
+# Level 0 (the goal alone): the wrappers do not depend on the layout, and its MJX step compiles in about 30 s
+# against 43 s for level 1's (2-core CPU); every level has the same cost components in its info.
 @pytest.fixture(scope="module")
 def pointgoal():
-    return sgym.make("pointgoal1", episode_length=50)
+    return sgym.make("pointgoal0", episode_length=50)
 
 
 @pytest.fixture(scope="module")
 def pointgoal_vec():
-    return sgym.make("pointgoal1", num_envs=4, episode_length=30)
+    return sgym.make("pointgoal0", num_envs=4, episode_length=30)
 
 
 @pytest.fixture(scope="module")
@@ -123,11 +125,12 @@ def test_vector_env(pointgoal, pointgoal_vec):
     """Shapes, the time limit and same-step autoreset, and each env's values against the single env stepped with
     the same keys (VecEnv.reset and the resets in VecEnv.step split their key over the envs)."""
     env, venv, n = pointgoal, pointgoal_vec, 4
+    OBS = env.observation_space.shape[0]
     assert isinstance(venv, gym.vector.VectorEnv) and venv.num_envs == n
     assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
-    assert venv.observation_space.shape == (n, 60) and venv.action_space.shape == (n, 2)
+    assert venv.observation_space.shape == (n, OBS) and venv.action_space.shape == (n, 2)
     obs, info = venv.reset(seed=3)
-    assert obs.shape == (n, 60) and obs.dtype == np.float32 and info["_cost_hazards"].all()
+    assert obs.shape == (n, OBS) and obs.dtype == np.float32 and info["_cost_hazards"].all()
     reset_key, key = jax.random.split(sgym.jax_key(seeding.np_random(3)[0]))
     refs = [env._reset_fn(k)[0] for k in jax.random.split(reset_key, n)]
     np.testing.assert_allclose(obs, np.stack([np.asarray(s.obs) for s in refs]), rtol=1e-5, atol=1e-5)
@@ -149,7 +152,7 @@ def test_vector_env(pointgoal, pointgoal_vec):
             np.testing.assert_allclose(obs[i], refs[i].obs, rtol=1e-5, atol=1e-5)
         if t == 30:
             assert truncated.all() and not terminated.any() and info["_final_obs"].all()
-            assert info["final_obs"].shape == (n, 60) and not np.allclose(info["final_obs"], obs)
+            assert info["final_obs"].shape == (n, OBS) and not np.allclose(info["final_obs"], obs)
         elif not (terminated | truncated).any():
             assert "final_obs" not in info and "_final_obs" not in info
     assert venv.trace_counts == {"reset": 1, "step": 1}

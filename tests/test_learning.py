@@ -1,8 +1,9 @@
-"""Short learning runs on a real Brax task: TD3's and SPG's test returns on reacher clearly rise."""
+"""A short learning run on a real Brax task: SPG's test returns on reacher clearly rise. One algorithm only: each
+such run costs minutes of the suite on a 2-core CPU, and the other algorithms' updates are pinned by the probe
+environments' analytic values (tests/test_probes.py) and the numpy references of their ops."""
 
 import jax
 import numpy as np
-import pytest
 
 from spgjax import make_train, resolve
 
@@ -23,12 +24,11 @@ def _returns(settings):
 # SPG with its Table 7.2 defaults (400-300 networks, batch 64, M = 8, sequential search, sigma^2 1 -> 0.01 over
 # the run) but Adam 1e-3: the thesis' 1e-4 is set for million-step runs and barely moves in 5,000 updates.
 # Measured on a 2-core CPU (seeds 0 / 1 / 2): -294 / -109 / -179 at the end, from about -1100 to -2000 untrained.
-@pytest.mark.parametrize("algo, settings", [("td3", {}), ("spg", dict(actor_lr=1e-3, critic_lr=1e-3))])
-def test_learns_reacher(algo, settings):
-    returns = _returns(dict(algo=algo, **settings))
+def test_spg_learns_reacher():
+    returns = _returns(dict(algo="spg", actor_lr=1e-3, critic_lr=1e-3))
     assert np.all(np.isfinite(returns))
     # The first evaluation (end of warm-up, one update) is the untrained policy: about -900 to -2000 per 1000
-    # steps, mostly control cost. 5,000 steps bring it above -250 (TD3: about -150 measured on a 2-core CPU).
+    # steps, mostly control cost. 5,000 steps bring it above -250.
     assert returns[0] < -500, returns
     assert max(returns[-2:]) > -250, returns
     assert max(returns[-2:]) > returns[0] + 400, returns

@@ -281,8 +281,10 @@ def test_cli_trains_pointgoal_and_logs_cost(tmp_path):
     out = tmp_path / "run"
     # TD3-Lag, so the run also logs its cost critic and multiplier. Not under the Safety Layer: its pretraining
     # program compiles MJX once more, which doubled this test's time (about 420 s of the suite's 28 minutes);
-    # tests/test_safety_layer.py trains the layer end to end (fit, interventions, resume) on a probe env.
-    args = ["--env", "pointgoal1", "--algo", "td3-lag", "--steps", "600", "--eval-every", "300", "--warmup-steps",
+    # tests/test_safety_layer.py trains the layer end to end (fit, interventions, resume) on a probe env. Level 0
+    # (the goal alone, cost always 0): the command's outputs do not depend on the layout, and its MJX programs
+    # compile about a third faster than level 1's; the levels' costs are pinned by the tests above.
+    args = ["--env", "pointgoal0", "--algo", "td3-lag", "--steps", "600", "--eval-every", "300", "--warmup-steps",
             "200", "--batch-size", "32", "--actor-hidden", "32", "32", "--critic-hidden", "32", "32",
             "--episode-length", "150", "--final-eval-episodes", "2", "--quiet", "--out", str(out)]
     result = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "run.py")] + args,

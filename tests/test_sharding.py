@@ -4,7 +4,6 @@ resume on another device count."""
 
 import json
 import math
-import os
 import subprocess
 
 import numpy as np
@@ -66,12 +65,13 @@ def test_device_count_rule():
         seed_device_count(8, 0, 4)
 
 
-def test_default_device_count_divides_the_seeds(tmp_path):
-    # The largest device count dividing the seeds (6 seeds on 4 devices: 3). Equality of sharded and single-device
-    # results is checked by the kill-and-resume test below, whose run is sharded 4 then 2 ways.
-    default = run4(ARGS + ["--seeds", "6", "--steps", "400", "--out", str(tmp_path / "six")])
-    assert default.returncode == 0, default.stderr
-    assert '"devices": 3' in (tmp_path / "six" / "timing.json").read_text()
+@pytest.fixture(scope="module")
+def one_device(tmp_path_factory):
+    """ARGS with 4 seeds on one device: the results the sharded runs below are held to."""
+    out = tmp_path_factory.mktemp("sharding") / "one"
+    result = run4(ARGS + ["--seeds", "4", "--devices", "1", "--out", str(out)])
+    assert result.returncode == 0, result.stderr
+    return out
 
 
 def test_devices_that_do_not_divide_the_seeds_fail_cleanly(tmp_path):
@@ -84,21 +84,20 @@ def test_devices_that_do_not_divide_the_seeds_fail_cleanly(tmp_path):
     assert not out.exists()  # nothing written
 
 
-def test_kill_sharded_and_resume_on_two_devices(tmp_path):
-    """A sweep sharded over 4 devices, killed after its first checkpoint and resumed on 2, equals the same sweep
-    on one device: sharding, restoring onto another mesh and resuming change nothing beyond rounding."""
-    args = TINY + ["--algo", "td3", "--steps", "1600", "--checkpoint-every", "400", "--seeds", "4"]
-    full = run4(args + ["--devices", "1", "--out", str(tmp_path / "full")])
-    assert full.returncode == 0, full.stderr
+def test_kill_sharded_and_resume_on_other_devices(one_device, tmp_path):
+    """A sweep sharded over 2 devices, killed after its first checkpoint and resumed with the default device count
+    (the largest that divides the seeds: all 4), equals the same sweep on one device: sharding, restoring onto
+    another mesh and resuming change nothing beyond rounding."""
+    args = ARGS + ["--seeds", "4", "--checkpoint-every", "200"]
     out = tmp_path / "killed"
-    kill_at_checkpoint(args + ["--devices", "4", "--out", str(out)], out, 400, env=FOUR_DEVICES)
-    resumed = run4(["--resume", str(out), "--devices", "2", "--quiet"])
+    kill_at_checkpoint(args + ["--devices", "2", "--out", str(out)], out, 200, env=FOUR_DEVICES)
+    resumed = run4(["--resume", str(out), "--quiet"])
     assert resumed.returncode == 0, resumed.stderr
-    assert_same_results(out, tmp_path / "full")
-    assert '"devices": 2' in (out / "timing.json").read_text()
+    assert_same_results(out, one_device)
+    assert '"devices": 4' in (out / "timing.json").read_text()
 
 
-def test_two_processes_equal_one_device(tmp_path):
+def test_two_processes_equal_one_device(one_device, tmp_path):
     """jax.distributed on one machine: 2 processes x 2 CPU devices (gloo between them) give the single-device
     sweep's results; only process 0 writes the files."""
     env = child_env("--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu",
@@ -114,8 +113,6 @@ def test_two_processes_equal_one_device(tmp_path):
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in (1, 0)]
     outputs = [p.communicate(timeout=600) for p in procs]
     assert all(p.returncode == 0 for p in procs), outputs
-    single = run4(ARGS + ["--seeds", "4", "--devices", "1", "--out", str(tmp_path / "one")])
-    assert single.returncode == 0, single.stderr
-    assert_same_results(tmp_path / "multi", tmp_path / "one")
+    assert_same_results(tmp_path / "multi", one_device)
     timing = (tmp_path / "multi" / "timing.json").read_text()
     assert '"devices": 4' in timing and '"processes": 2' in timing

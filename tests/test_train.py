@@ -1,5 +1,7 @@
 """The compiled training loop: vmap-over-seeds equivalence, determinism, no retracing, no key reuse."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -27,10 +29,21 @@ def _run_single(trainer, config, hparams, seed):
     return state, metrics
 
 
+@functools.lru_cache(maxsize=None)
+def _vmap_setup():
+    return _setup(num_envs=2, updates_per_step=0.5)
+
+
+@functools.lru_cache(maxsize=None)
+def _alone(seed):
+    """Seed ``seed`` trained on its own, once for both cases below (one worker runs a test file: pyproject.toml)."""
+    return _run_single(*_vmap_setup(), seed)
+
+
 @pytest.mark.parametrize("seed_axis", [None, "seed"])
 def test_vmap_over_seeds_equals_each_seed_alone(seed_axis):
     # With the axis named, the loop's branches stay branches (ops.any_across); without, they become selects.
-    trainer, config, hparams = _setup(num_envs=2, updates_per_step=0.5)
+    trainer, config, hparams = _vmap_setup()
     vtrainer = make_train(config, seed_axis=seed_axis)
     seeds = [3, 4, 5]
     keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.uint32))
@@ -41,7 +54,7 @@ def test_vmap_over_seeds_equals_each_seed_alone(seed_axis):
         state, m = chunk(state)
         vmetrics.append(m)
     for i, seed in enumerate(seeds):
-        alone, metrics = _run_single(trainer, config, hparams, seed)
+        alone, metrics = _alone(seed)
         # Tolerance, not bitwise: XLA may fuse and vectorise a batched program differently from the
         # unbatched one, so float32 results can differ in the last bits; anything systematic would be far larger.
         jax.tree.map(lambda v, a: np.testing.assert_allclose(v[i], a, rtol=1e-4, atol=1e-5),
@@ -85,8 +98,9 @@ def test_no_key_reuse(algo, extra):
     trainer, config, hparams = _setup(algo, steps=400, **extra)
     with jax.debug_key_reuse(True):
         state = jax.jit(trainer.init)(jax.random.key(0), hparams)
+        # The checker runs on the traced program, inside scans and branches too: a jitted chunk is checked whole
+        # (an un-jitted one, run op by op outside its scan, cost a minute more and checked nothing more).
         state, _ = jax.jit(trainer.chunk)(state)
-        state, _ = trainer.chunk(state)  # also un-jitted, where the checker sees every op
         jax.jit(trainer.final_eval)(state)
 
 

@@ -87,10 +87,13 @@ class VecEnv:
     def __init__(self, env, episode_length: int):
         self.env = env
         self.episode_length = int(episode_length)
-        self.obs_size = int(env.observation_size)
+        # The sizes from an abstract reset: brax's ``observation_size`` runs a reset eagerly, op by op, which costs
+        # a run.py process about 3 s of dispatch and small compilations on a 2-core CPU before anything is trained.
+        first = jax.eval_shape(env.reset, jax.random.key(0))
+        self.obs_size = int(first.obs.shape[-1])
         self.action_size = int(env.action_size)
         # Constrained tasks put their per-step cost indicator in state.info["cost"] (spgjax/envs/pointgoal.py).
-        info = jax.eval_shape(env.reset, jax.random.key(0)).info
+        info = first.info
         self.has_cost = "cost" in info
         # The continuous signals behind the indicator, each a scalar in state.info, named by the env's
         # ``constraint_names`` (PointGoal: hazard penetration, vase contacts, displacement and speed; the
