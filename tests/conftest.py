@@ -6,10 +6,15 @@ import tempfile
 
 # Tests run on the CPU and must be reproducible; keep XLA to the cores CI has.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# The tests' own (in-process) programs keep XLA's default optimisation; the run.py processes they start turn
-# LLVM's off (helpers.child_env). Off here too, it took a quarter off these compiles (2-core CPU, jax 0.10.2) but
-# changed the rounding of test_pointgoal::test_sleeping_vases_follow_the_full_model's two models enough to part
-# them by 1.7e-4 m after a vase contact (held to 1e-6): not adopted until that difference is understood.
+# LLVM's optimisation off in XLA's CPU backend, for the tests' own programs as for the run.py processes they
+# start (helpers.child_env): the tests' programs are small and short, so compiling them dominates, and this
+# takes about a quarter off (a PointGoal jit-and-vmap test 83 s instead of 107 s, 2-core CPU, jax 0.10.2). Every
+# comparison a test makes is between programs compiled alike, or between well-conditioned computations held to
+# tolerances above float32 rounding (test_pointgoal's vase pushes avoid the box-on-box contact whose contact
+# points turn on rounding: see _drive_into_vases).
+OPT_FLAG = "--xla_backend_optimization_level=0"
+if OPT_FLAG not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), OPT_FLAG) if f)
 # One persistent compilation cache for the session, shared with the run.py processes the tests start (they
 # inherit the environment): a kill-and-resume or an extension test compiles the same chunk in three processes,
 # and most of a small run's time is its compilation. A loaded executable is the compiled one, so results do not

@@ -39,7 +39,9 @@ def child_env(xla_flags: str = "", **variables) -> dict:
     off in XLA's CPU backend. The tests' runs are tiny, so compiling dominates them: about 15 s instead of 23 s
     for a two-seed TD3 chunk (2-core CPU). The program's operations are the same, and every comparison a test
     makes is between processes run alike."""
-    flags = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=0", xla_flags) if f)
+    inherited = os.environ.get("XLA_FLAGS", "")  # conftest.py already turns the optimisation off in this process
+    level = "" if "--xla_backend_optimization_level=0" in inherited else "--xla_backend_optimization_level=0"
+    flags = " ".join(f for f in (inherited, level, xla_flags) if f)
     return dict(os.environ, XLA_FLAGS=flags, **variables)
 
 

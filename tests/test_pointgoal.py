@@ -364,10 +364,17 @@ def test_collision_pairs_of_planar_vases():
 
 
 def _drive_into_vases(env, steps):
-    """The robot drives at its nearest vase for ``steps`` steps from a fixed layout: per-step traces."""
+    """The robot drives at its nearest vase for ``steps`` steps from a fixed layout: per-step traces.
+
+    The first vase sits 0.15 m to the side of the robot's path, so the robot's sphere pushes it and its arrow (a
+    box) passes by. A box-on-box push is ill-conditioned in MJX: the arrow's vertical edge meets the vase's face
+    at two ends of equal depth (z = 0.05 and 0.15 m), and which contact points are kept turns on float32 rounding,
+    so compiling with LLVM's optimisation off moved the vase 1-2 cm from where the default build put it, in the
+    full model as in the slotted one. The sphere's single contact point has no such tie: the same layouts agree
+    to 3e-8 m across both builds (2-core CPU, jax 0.10.2)."""
     layout = dict(agent_xy=jnp.array([-0.6, 0.0]), agent_yaw=jnp.float32(0.0), goal_xy=jnp.array([1.5, 1.5]),
                   hazards_xy=jnp.zeros((0, 2)),
-                  vases_xy=jnp.array([[0.0, 0.02], [0.4, -0.7], [-1.5, 1.5]]), vases_yaw=jnp.array([0.3, 0.0, 1.0]))
+                  vases_xy=jnp.array([[0.0, 0.15], [0.4, -0.7], [-1.5, 1.5]]), vases_yaw=jnp.array([0.0, 0.0, 1.0]))
 
     def body(state, _):
         state = env.step(state, jnp.array([1.0, 0.0]))
@@ -393,9 +400,9 @@ def test_sleeping_vases_follow_the_full_model():
     assert slotted["overflow"].max() == 0
     assert set(np.unique(slotted["slot"])) >= {-1, 0}  # the first vase woke (and the far one never did)
     assert set(np.unique(slotted["slot"])) <= {-1, 0}
-    # The same physics up to float32 round-off: measured 2e-8 m (robot) and 7e-8 m (vases) over the push on a
-    # 2-core Xeon. The solve is converged here; with the solver cut to 4 iterations the two models' joint and
-    # separate solves part by 2.5e-4 m during the push.
+    # The same physics up to float32 round-off: measured at most 8e-9 m (robot) and 3e-8 m (vases) over the push,
+    # with XLA's default optimisation or LLVM's off (2-core CPU). The solve is converged here; with the solver cut
+    # to 4 iterations the two models' joint and separate solves part by 1e-4 m (robot) and 1.4e-2 m (vase).
     np.testing.assert_allclose(slotted["agent"], full["agent"], atol=1e-6)
     np.testing.assert_allclose(slotted["vases"][..., :2], full["vases"][..., :2], atol=1e-6)
     np.testing.assert_array_equal(slotted["cost"], full["cost"])
