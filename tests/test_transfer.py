@@ -95,9 +95,12 @@ def _kill_when(proc, path, timeout=300):
     proc.wait()
 
 
-def test_chain_killed_at_each_stage_continues_with_the_same_command(tmp_path):
-    """The baseline chain on three inverted_pendulum stages (fast to compile), SIGKILLed as each stage writes its
-    first checkpoint; the same command then resumes that stage, and a last call skips every finished stage."""
+def test_chain_killed_mid_chain_continues_with_the_same_command(tmp_path):
+    """The baseline chain on three inverted_pendulum stages (fast to compile), SIGKILLed as its middle stage writes
+    its first checkpoint; the same command then skips the finished stage 0, resumes stage 1 and starts stage 2
+    from it, and a last call skips every stage. (The stages run in one process, one after the other, so a kill in
+    stage 1 is what a kill in any stage is: the chain's bookkeeping is per stage folder. Killing at each of the
+    three stages ran two more stages for no path of the chain's code this does not take.)"""
     out = tmp_path / "chain"
     args = ["--out", str(out), "--chains", "baseline", "--envs", "inverted_pendulum", "inverted_pendulum",
             "inverted_pendulum", "--steps", "600", "600", "600", "--seeds", "1", "--quiet",
@@ -105,14 +108,16 @@ def test_chain_killed_at_each_stage_continues_with_the_same_command(tmp_path):
             "actor-hidden=32 32", "critic-hidden=32 32", "episode-length=100", "final-eval-episodes=1",
             "spg-samples=4"]
     stages = [out / "stage0", out / "baseline" / "stage1", out / "baseline" / "stage2"]
-    for stage in stages:
-        proc = subprocess.Popen(CHAIN + args, cwd=ROOT, env=child_env(), stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
-        _kill_when(proc, stage / "checkpoints" / "200")
-        assert not (stage / "summary.json").exists()
+    proc = subprocess.Popen(CHAIN + args, cwd=ROOT, env=child_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    _kill_when(proc, stages[1] / "checkpoints" / "200")
+    assert (stages[0] / "summary.json").exists() and not (stages[1] / "summary.json").exists()
+    assert not stages[2].exists()
     result = subprocess.run(CHAIN + args, cwd=ROOT, env=child_env(), capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
-    assert "stage2: resuming from its latest checkpoint" in result.stderr
+    assert "stage0: finished, skipped" in result.stderr
+    assert "stage1: resuming from its latest checkpoint" in result.stderr
+    assert "stage2: starting" in result.stderr
     for previous, stage in zip([None] + stages, stages):
         rows = (stage / "metrics.csv").read_text().splitlines()[1:]
         assert [int(r.split(",")[0]) for r in rows] == [200, 400, 600]

@@ -87,9 +87,18 @@ class VecEnv:
     def __init__(self, env, episode_length: int):
         self.env = env
         self.episode_length = int(episode_length)
+        # One env's step and reset as jitted functions, vmapped where they are used. Inside the training chunk or
+        # an evaluation a jitted call is inlined by XLA, so the program computes the same; what changes is that
+        # JAX traces each of them once per process and reuses the jaxpr at every call site (the training steps,
+        # the resets of ended episodes, the in-chunk and the final evaluations, the abstract reset below).
+        # Tracing PointGoal's MJX step or reset takes 2.5-3 s on a 2-core CPU; a run.py process traced them 8 times
+        # before this and twice now, and a small PointGoal run with its compilation cached takes 41 s instead of 54
+        # (HalfCheetah 26 s instead of 28), with the same metrics to the byte.
+        self._step_one = jax.jit(env.step)
+        self._reset_one = jax.jit(env.reset)
         # The sizes from an abstract reset: brax's ``observation_size`` runs a reset eagerly, op by op, which costs
         # a run.py process about 3 s of dispatch and small compilations on a 2-core CPU before anything is trained.
-        first = jax.eval_shape(env.reset, jax.random.key(0))
+        first = jax.eval_shape(self._reset_one, jax.random.key(0))
         self.obs_size = int(first.obs.shape[-1])
         self.action_size = int(env.action_size)
         # Constrained tasks put their per-step cost indicator in state.info["cost"] (spgjax/envs/pointgoal.py).
@@ -124,8 +133,12 @@ class VecEnv:
             return jnp.zeros(core.reward.shape + (0,), jnp.float32)
         return jnp.stack([core.info[name] for name in self.constraint_names], axis=-1).astype(jnp.float32)
 
+    def step_cores(self, core, action: jax.Array):
+        """The brax env's step of a batch of its states ``core`` with ``action`` [n, A] (no time limit, no reset)."""
+        return jax.vmap(self._step_one)(core, action)
+
     def _reset(self, key: jax.Array, num_envs: int):
-        return _strong(jax.vmap(self.env.reset)(jax.random.split(key, num_envs)))
+        return _strong(jax.vmap(self._reset_one)(jax.random.split(key, num_envs)))
 
     def reset(self, key: jax.Array, num_envs: int) -> VecEnvState:
         core = self._reset(key, num_envs)
@@ -140,7 +153,7 @@ class VecEnv:
         ``axis_name``: the name of an enclosing ``jax.vmap`` axis (over seeds), if any; see ``reset_needed``.
         """
         num_envs = action.shape[0]
-        stepped = _strong(jax.vmap(self.env.step)(state.core, action))
+        stepped = _strong(self.step_cores(state.core, action))
         episode_step = state.episode_step + 1
         episode_return = state.episode_return + stepped.reward
         cost = self.step_cost(stepped)

@@ -31,18 +31,28 @@ def evaluation_rollout(env: VecEnv, policy: Callable[[Any, jax.Array], jax.Array
     """``policy`` on ``episodes`` vectorised episodes from ``env.reset(key, episodes)`` for ``steps`` steps:
     (returns [episodes], costs [episodes], the stacked ``record(core)`` of every step, or None without ``record``).
     An episode's return and cost stop accumulating at its end."""
-    def body(carry, _):
-        env_state, alive, total, total_cost = carry
+    # Two scans: the episodes' steps, whose carry is the env state alone, then the sums over the steps' rewards,
+    # costs and ends, in the same order and arithmetic as one scan carrying them. Carried beside the env state,
+    # the sums start unbatched under a vmap over seeds and become batched after one step, so JAX batched the
+    # whole step (the policy and the env's physics) twice to find out; here only the small second scan is.
+    def body(env_state, _):
         action = policy(agent, env_state.core.obs)
-        core = jax.vmap(env.env.step)(env_state.core, action)
-        # where, not alive * reward: an env stepped past its end may give nan or inf, and 0 * nan is nan.
-        total = total + jnp.where(alive > 0, core.reward, 0.0)
-        total_cost = total_cost + jnp.where(alive > 0, env.step_cost(core), 0.0)
-        alive = alive * (1.0 - core.done)
-        return (env_state.replace(core=core), alive, total, total_cost), None if record is None else record(core)
+        core = env.step_cores(env_state.core, action)
+        step = (core.reward, env.step_cost(core), core.done)
+        return env_state.replace(core=core), (step, None if record is None else record(core))
 
-    init = (env.reset(key, episodes), jnp.ones(episodes), jnp.zeros(episodes), jnp.zeros(episodes))
-    (_, _, returns, costs), trace = jax.lax.scan(body, init, None, length=steps)
+    _, ((rewards, costs, dones), trace) = jax.lax.scan(body, env.reset(key, episodes), None, length=steps)
+
+    def accumulate(carry, step):
+        alive, total, total_cost = carry
+        reward, cost, done = step
+        # where, not alive * reward: an env stepped past its end may give nan or inf, and 0 * nan is nan.
+        total = total + jnp.where(alive > 0, reward, 0.0)
+        total_cost = total_cost + jnp.where(alive > 0, cost, 0.0)
+        return (alive * (1.0 - done), total, total_cost), None
+
+    init = (jnp.ones(episodes), jnp.zeros(episodes), jnp.zeros(episodes))
+    (_, returns, costs), _ = jax.lax.scan(accumulate, init, (rewards, costs, dones))
     return returns, costs, trace
 
 
