@@ -87,15 +87,13 @@ class VecEnv:
     def __init__(self, env, episode_length: int):
         self.env = env
         self.episode_length = int(episode_length)
-        # One env's step and reset as jitted functions, vmapped where they are used. Inside the training chunk or
-        # an evaluation a jitted call is inlined by XLA, so the program computes the same; what changes is that
-        # JAX traces each of them once per process and reuses the jaxpr at every call site (the training steps,
-        # the resets of ended episodes, the in-chunk and the final evaluations, the abstract reset below).
-        # Tracing PointGoal's MJX step or reset takes 2.5-3 s on a 2-core CPU; a run.py process traced them 8 times
-        # before this and twice now, and a small PointGoal run with its compilation cached takes 41 s instead of 54
-        # (HalfCheetah 26 s instead of 28), with the same metrics to the byte.
-        self._step_one = jax.jit(env.step)
-        self._reset_one = jax.jit(env.reset)
+        # One env's step and reset, vmapped where they are used. (Wrapped in jax.jit, each was traced once per
+        # process instead of up to 5 times: a small PointGoal run.py process 41 s instead of 54 with its
+        # compilation cached. Not kept: the nested jit's batched jaxpr closed over a seed-sharded array, which a
+        # multi-process run cannot lower ("Closing over jax.Array that spans non-addressable devices"), and the
+        # README's 100,000-step first command ended at a final evaluation of 984.9 instead of 1137.15.)
+        self._step_one = env.step
+        self._reset_one = env.reset
         # The sizes from an abstract reset: brax's ``observation_size`` runs a reset eagerly, op by op, which costs
         # a run.py process about 3 s of dispatch and small compilations on a 2-core CPU before anything is trained.
         first = jax.eval_shape(self._reset_one, jax.random.key(0))
