@@ -87,16 +87,9 @@ class VecEnv:
     def __init__(self, env, episode_length: int):
         self.env = env
         self.episode_length = int(episode_length)
-        # One env's step and reset, vmapped where they are used. (Wrapped in jax.jit, each was traced once per
-        # process instead of up to 5 times: a small PointGoal run.py process 41 s instead of 54 with its
-        # compilation cached. Not kept: the nested jit's batched jaxpr closed over a seed-sharded array, which a
-        # multi-process run cannot lower ("Closing over jax.Array that spans non-addressable devices"), and the
-        # README's 100,000-step first command ended at a final evaluation of 984.9 instead of 1137.15.)
-        self._step_one = env.step
-        self._reset_one = env.reset
         # The sizes from an abstract reset: brax's ``observation_size`` runs a reset eagerly, op by op, which costs
         # a run.py process about 3 s of dispatch and small compilations on a 2-core CPU before anything is trained.
-        first = jax.eval_shape(self._reset_one, jax.random.key(0))
+        first = jax.eval_shape(env.reset, jax.random.key(0))
         self.obs_size = int(first.obs.shape[-1])
         self.action_size = int(env.action_size)
         # Constrained tasks put their per-step cost indicator in state.info["cost"] (spgjax/envs/pointgoal.py).
@@ -133,10 +126,14 @@ class VecEnv:
 
     def step_cores(self, core, action: jax.Array):
         """The brax env's step of a batch of its states ``core`` with ``action`` [n, A] (no time limit, no reset)."""
-        return jax.vmap(self._step_one)(core, action)
+        # Not wrapped in jax.jit to trace it once per process (a small PointGoal run.py process started in 41 s
+        # instead of 54 with it): under a multi-process seed sharding the nested jit's batched jaxpr closed over a
+        # sharded array, which cannot be lowered, and the program's rounding changed (the README's first command
+        # ended at 984.9 instead of 1137.15).
+        return jax.vmap(self.env.step)(core, action)
 
     def _reset(self, key: jax.Array, num_envs: int):
-        return _strong(jax.vmap(self._reset_one)(jax.random.split(key, num_envs)))
+        return _strong(jax.vmap(self.env.reset)(jax.random.split(key, num_envs)))
 
     def reset(self, key: jax.Array, num_envs: int) -> VecEnvState:
         core = self._reset(key, num_envs)
