@@ -29,6 +29,49 @@ def train_probe(probe, algo, **overrides):
     return trainer, state, config, hparams
 
 
+class SwitchProbe:
+    """The probe ``members[index]``, with ``index`` traced: a training run vmapped over ``index`` trains each member
+    in its own lane of one compiled program, instead of compiling one program per probe."""
+
+    observation_size = 1
+    action_size = 1
+
+    def __init__(self, members, index):
+        self.members, self.index = members, index
+
+    def reset(self, key):
+        return jax.lax.switch(self.index, [member.reset for member in self.members], key)
+
+    def step(self, state, action):
+        return jax.lax.switch(self.index, [member.step for member in self.members], state, action)
+
+
+def train_probes(members, algo, gammas, **overrides):
+    """Train ``algo`` on each probe of ``members``, member i with discount ``gammas[i]``, all in one program (the
+    members vmapped, each from PRNG key 0 as ``train_probe``'s single run). Returns (trainer, final state of each
+    member). Each member's state is its own learner's: a lane of the vmap, which differs from a single run of
+    that probe by float rounding only (the lanes share nothing; VecEnv's reset runs when any lane ended but
+    changes only the envs that did)."""
+    config, _ = probe_config(algo, **overrides)
+    hparams = [probe_config(algo, gamma=gamma, **overrides)[1] for gamma in gammas]
+    member_hparams = jax.tree.map(lambda *values: jnp.asarray(values, jnp.float32), *hparams)
+
+    def trainer_of(index):
+        return make_train(config, env=VecEnv(SwitchProbe(members, index), config.episode_length), seed_axis="probe")
+
+    indices = jnp.arange(len(members))
+    init = jax.jit(jax.vmap(lambda i, key, hp: trainer_of(i).init(key, hp), in_axes=(0, None, 0)))
+    # LLVM's optimisation on for this program (conftest turns it off): its lanes make it run longer than it
+    # compiles, 13 s instead of 17 s for TD3's six probes (2-core CPU).
+    chunk = jax.jit(jax.vmap(lambda i, s: trainer_of(i).chunk(s)[0], axis_name="probe"),
+                    compiler_options={"xla_backend_optimization_level": 2})
+    state = init(indices, jax.random.key(0), member_hparams)
+    for _ in range(config.num_chunks):
+        state = chunk(indices, state)
+    trainer = make_train(config, env=VecEnv(members[0], config.episode_length))  # its networks serve every lane
+    return trainer, [jax.tree.map(lambda x: x[i], state) for i in range(len(members))]
+
+
 def q1(trainer, state, obs, actions):
     return trainer.networks.critic_apply(state.agent.critic_params, jnp.asarray(obs, jnp.float32),
                                          jnp.asarray(actions, jnp.float32))[0]

@@ -1,9 +1,12 @@
-"""DDPG, TD3, SPG, SPG+TD3 and SPGR+TD3 learn Q within 0.1 of its analytic value on probe environments."""
+"""DDPG, TD3, SPG, SPG+TD3 and SPGR+TD3 learn Q within 0.1 of its analytic value on probe environments.
+
+Each algorithm trains on all six probes in one program (``helpers.train_probes``: the probes vmapped, each its
+own learner), built once per algorithm by a module fixture; each test then checks one probe."""
 
 import numpy as np
 import pytest
 
-from helpers import q1, train_probe
+from helpers import q1, train_probes
 from spgjax.envs import probes
 from spgjax.registry import ALGORITHMS
 
@@ -11,67 +14,82 @@ from spgjax.registry import ALGORITHMS
 # probes (tests/test_lagrangian.py).
 ALGOS = [a.name for a in ALGORITHMS if a.family == "off-policy" and not a.needs_cost]
 GRID = np.linspace(-1.0, 1.0, 9)[:, None]
+DEFAULT_GAMMA = 0.99
+# Each probe and the discount it trains with (the default where its Q does not depend on it).
+GAMMAS = {probes.ConstantReward: DEFAULT_GAMMA, probes.ObservationReward: DEFAULT_GAMMA, probes.TwoStep: 0.7,
+          probes.ActionReward: DEFAULT_GAMMA, probes.Endless: 0.5, probes.Countdown: 0.9}
 
 
-def _check(trainer, state, obs, actions, truth, tol=0.1):
-    learned = np.asarray(q1(trainer, state, obs, actions))
-    np.testing.assert_allclose(learned, truth, atol=tol)
+@pytest.fixture(scope="module", params=ALGOS)
+def trained(request):
+    """algo -> (trainer, {probe class: that probe's final state})."""
+    trainer, states = train_probes([cls() for cls in GAMMAS], request.param, list(GAMMAS.values()))
+    return trainer, dict(zip(GAMMAS, states))
 
 
-@pytest.mark.parametrize("algo", ALGOS)
-def test_constant_reward(algo):
-    trainer, state, *_ = train_probe(probes.ConstantReward(), algo)
-    _check(trainer, state, np.zeros((9, 1)), GRID, np.ones(9))
+def _check(trained, probe, obs, actions, truth, tol=0.1):
+    trainer, states = trained
+    learned = np.asarray(q1(trainer, states[probe], obs, actions))
+    np.testing.assert_allclose(learned, truth, atol=tol, err_msg=probe.__name__)
 
 
-@pytest.mark.parametrize("algo", ALGOS)
-def test_observation_dependent_reward(algo):
-    trainer, state, *_ = train_probe(probes.ObservationReward(), algo)
+def test_constant_reward(trained):
+    _check(trained, probes.ConstantReward, np.zeros((9, 1)), GRID, np.ones(9))
+
+
+def test_observation_dependent_reward(trained):
     obs = np.array([[1.0], [-1.0], [1.0], [-1.0]])
-    _check(trainer, state, obs, np.array([[0.0], [0.0], [0.7], [-0.7]]), obs[:, 0])
+    _check(trained, probes.ObservationReward, obs, np.array([[0.0], [0.0], [0.7], [-0.7]]), obs[:, 0])
 
 
-@pytest.mark.parametrize("algo", ALGOS)
-def test_two_step_discounting(algo):
-    gamma = 0.7
-    trainer, state, *_ = train_probe(probes.TwoStep(), algo, gamma=gamma)
+def test_two_step_discounting(trained):
+    gamma = GAMMAS[probes.TwoStep]
     obs = np.array([[0.0], [1.0], [0.0], [1.0]])
-    _check(trainer, state, obs, np.array([[0.0], [0.0], [0.5], [-0.5]]), [gamma, 1.0, gamma, 1.0])
+    _check(trained, probes.TwoStep, obs, np.array([[0.0], [0.0], [0.5], [-0.5]]), [gamma, 1.0, gamma, 1.0])
 
 
-@pytest.mark.parametrize("algo", ALGOS)
-def test_action_dependent_reward(algo):
-    trainer, state, *_ = train_probe(probes.ActionReward(), algo)
+def test_action_dependent_reward(trained):
     actions = np.linspace(-0.5, 1.0, 7)[:, None]
-    _check(trainer, state, np.zeros((7, 1)), actions, probes.ActionReward.q(None, actions, None))
+    _check(trained, probes.ActionReward, np.zeros((7, 1)), actions, probes.ActionReward.q(None, actions, None))
     # The actor found the maximiser.
-    best = float(trainer.networks.actor_apply(state.agent.actor_params, np.zeros((1, 1), np.float32))[0, 0])
+    trainer, states = trained
+    actor_params = states[probes.ActionReward].agent.actor_params
+    best = float(trainer.networks.actor_apply(actor_params, np.zeros((1, 1), np.float32))[0, 0])
     assert abs(best - probes.ActionReward.best_action) < 0.1
 
 
-@pytest.mark.parametrize("algo", ALGOS)
-def test_bootstraps_through_truncation(algo):
+def test_bootstraps_through_truncation(trained):
     # Reward 1 forever, episodes cut by the time limit (10 steps): Q = 1 / (1 - gamma) = 2 at every step.
     # Treating the limit as termination would pull Q down towards 1.8 (an average over steps to the limit).
-    trainer, state, *_ = train_probe(probes.Endless(), algo, gamma=0.5)
-    _check(trainer, state, np.zeros((9, 1)), GRID, np.full(9, 2.0), tol=0.05)
+    assert GAMMAS[probes.Endless] == 0.5
+    _check(trained, probes.Endless, np.zeros((9, 1)), GRID, np.full(9, 2.0), tol=0.05)
 
 
-@pytest.mark.parametrize("algo", ALGOS)
-def test_termination_is_not_bootstrapped(algo):
-    gamma = 0.9
-    trainer, state, *_ = train_probe(probes.Countdown(), algo, gamma=gamma)
+def test_termination_is_not_bootstrapped(trained):
     obs = np.array([[0.0], [0.25], [0.5], [0.75]])
-    _check(trainer, state, obs, np.zeros((4, 1)), probes.Countdown.q(obs, None, gamma))
+    _check(trained, probes.Countdown, obs, np.zeros((4, 1)), probes.Countdown.q(obs, None, GAMMAS[probes.Countdown]))
 
 
-@pytest.mark.parametrize("probe", [probes.TwoStep, probes.ActionReward])
-def test_prioritised_spg_learns(probe):
+def test_prioritised_spg_learns():
     gamma = 0.7
-    trainer, state, *_ = train_probe(probe(), "spg", per=True, gamma=gamma)
-    if probe is probes.TwoStep:
-        obs = np.array([[0.0], [1.0]])
-        _check(trainer, state, obs, np.zeros((2, 1)), [gamma, 1.0])
-    else:
-        actions = np.linspace(-0.5, 1.0, 7)[:, None]
-        _check(trainer, state, np.zeros((7, 1)), actions, probes.ActionReward.q(None, actions, None))
+    trainer, (two_step, action_reward) = train_probes([probes.TwoStep(), probes.ActionReward()], "spg",
+                                                      [gamma, gamma], per=True)
+    _check((trainer, {probes.TwoStep: two_step}), probes.TwoStep, np.array([[0.0], [1.0]]), np.zeros((2, 1)),
+           [gamma, 1.0])
+    actions = np.linspace(-0.5, 1.0, 7)[:, None]
+    _check((trainer, {probes.ActionReward: action_reward}), probes.ActionReward, np.zeros((7, 1)), actions,
+           probes.ActionReward.q(None, actions, None))
+
+
+def test_a_probe_lane_is_its_single_run():
+    # train_probes' premise: a member's lane is the learner a run on that probe alone gives, to float rounding.
+    from helpers import train_probe
+
+    # Two members, so that a leak between lanes would show.
+    trainer, (_, countdown) = train_probes([probes.TwoStep(), probes.Countdown()], "td3", [0.7, 0.9], steps=2000)
+    alone_trainer, alone, *_ = train_probe(probes.Countdown(), "td3", gamma=0.9, steps=2000)
+    obs = np.linspace(0.0, 1.0, 5)[:, None]
+    lane, single = q1(trainer, countdown, obs, np.zeros((5, 1))), q1(alone_trainer, alone, obs, np.zeros((5, 1)))
+    # 2,000 steps (1,500 updates) part the two by 4e-7 (float32 rounding: the programs are compiled differently);
+    # over the probes' 4,000 steps rounding grows to 4e-4. A lane that saw another's data would part by far more.
+    np.testing.assert_allclose(lane, single, rtol=0, atol=1e-5)
