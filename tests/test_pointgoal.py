@@ -102,14 +102,14 @@ def test_observation_sizes_and_registry():
     assert int(state.info["steps"][0]) == 1  # the episode wrapper reset after 5 steps
 
 
-def test_level0_full_observation_has_the_level1_layout():
+def test_level0_full_observation_has_the_level1_layout(envs):
     """pointgoal0 with full_observation: 60 values, the native 28 (sensors, goal lidar) first and zero hazard and vase
     lidars after, over a few steps; the Safety-Gym level-1 order (sensors, goal, hazards, vases) is kept."""
-    native, full = pg.PointGoal(0), pg.PointGoal(0, full_observation=True)
-    assert full.observation_size == pg.PointGoal(1).observation_size == 60
-    key = jax.random.key(3)
-    a, b = jax.jit(native.reset)(key), jax.jit(full.reset)(key)
-    step_a, step_b = jax.jit(native.step), jax.jit(full.step)
+    native, full = envs[0], Jitted(pg.PointGoal(0, full_observation=True))  # native: the module's compiled level 0
+    assert full.env.observation_size == pg.PointGoal(1).observation_size == 60
+    layout, key = _layout(native.config, yaw=0.4, goal=(1.2, -0.6)), jax.random.key(3)
+    a, b = native.reset_to(layout, key), full.reset_to(layout, key)
+    step_a, step_b = native.step, full.step
     for t in range(3):
         assert b.obs.shape == (60,)
         np.testing.assert_array_equal(b.obs[:28], a.obs)
@@ -122,7 +122,10 @@ def test_level0_full_observation_has_the_level1_layout():
 def test_keepouts_hold_over_thousands_of_layouts(level):
     cfg = pg.LEVELS[level]
     n = 4000
-    layouts = jax.jit(jax.vmap(lambda k: pg.sample_layout(k, cfg)))(jax.random.split(jax.random.key(level), n))
+    # LLVM's optimisation on for this program (conftest turns it off): 4,000 layouts of parallel tries run longer
+    # than the program compiles, level 2's 27 s instead of 46 s (2-core CPU, under load).
+    sample = jax.jit(jax.vmap(lambda k: pg.sample_layout(k, cfg)), compiler_options={"xla_backend_optimization_level": 2})
+    layouts = sample(jax.random.split(jax.random.key(level), n))
     layouts = jax.device_get(layouts)
     failed = layouts["failed"] > 0
     assert failed.mean() <= 1e-3, f"{failed.sum()} of {n} layouts failed"
