@@ -187,18 +187,6 @@ def test_resume_rejects_static_flags(tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1
 
 
-def test_preset_applies_under_explicit_flags(tmp_path):
-    out = tmp_path / "p"
-    result = run(TINY + ["--preset", "table7.6-spgr-td3", "--steps", "400", "--gamma", "0.9", "--out", str(out)])
-    assert result.returncode == 0, result.stderr
-    config = json.loads((out / "config.json").read_text())
-    assert config["train"]["algo"] == "spgr-td3" and config["hparams"]["spgr_alpha"] == 2.5
-    assert config["hparams"]["sigma2_start"] == 0.7 and config["hparams"]["gamma"] == 0.9  # the flag wins
-    assert config["train"]["batch_size"] == 32  # TINY's flag beats the preset's 64
-    rows = _table(out / "metrics.csv")
-    assert rows[-1]["improved"] != "nan"  # the SPG search ran and reported its improved fraction
-
-
 def test_unknown_preset(tmp_path):
     result = run(["--preset", "table9.9", "--out", str(tmp_path / "x")])
     assert result.returncode == 2 and "table7.2-spg" in result.stderr and len(result.stderr.splitlines()) == 1

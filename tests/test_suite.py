@@ -2,6 +2,7 @@
 after a kill, is skipped when finished, and its dry run lists the programs and their memory without running
 anything."""
 
+import csv
 import json
 import os
 import subprocess
@@ -14,8 +15,10 @@ from test_cli import ROOT
 from test_transfer import _kill_when
 
 SUITE = [sys.executable, os.path.join(ROOT, "experiments", "suite.py")]
+# actor-lr and batch-size also differ from the presets' (1e-4, 64): the flags beat the preset (checked below).
 TINY_SET = ["eval-every=200", "checkpoint-every=200", "warmup-steps=200", "batch-size=32", "actor-hidden=32 32",
-            "critic-hidden=32 32", "episode-length=100", "final-eval-episodes=1", "spg-samples=4", "no-curves"]
+            "critic-hidden=32 32", "episode-length=100", "final-eval-episodes=1", "spg-samples=4", "actor-lr=0.002",
+            "no-curves"]
 
 
 def test_two_program_suite_runs_resumes_and_skips(tmp_path):
@@ -51,8 +54,15 @@ def test_two_program_suite_runs_resumes_and_skips(tmp_path):
             config = json.loads((cell / "config.json").read_text())
             assert config["train"]["algo"] == algo and config["hparams"]["gamma"] == pytest.approx(gamma)
             assert config["train"]["steps"] == 400 and config["train"]["env"] == "inverted_pendulum"
-            rows = (cell / "metrics.csv").read_text().splitlines()[1:]
-            assert [int(r.split(",")[0]) for r in rows] == [200, 400]
+            # The section's preset under the flags: the flags win (a traced and a static one), the rest is the
+            # preset's (table7.6-spgr-td3: SPGR's alpha 2.5, sigma^2 starting at 0.7).
+            assert config["hparams"]["actor_lr"] == 0.002 and config["train"]["batch_size"] == 32
+            if algo == "spgr-td3":
+                assert config["hparams"]["spgr_alpha"] == 2.5 and config["hparams"]["sigma2_start"] == 0.7
+            with open(cell / "metrics.csv", newline="") as f:
+                rows = list(csv.DictReader(f))
+            assert [int(r["step"]) for r in rows] == [200, 400]
+            assert rows[-1]["improved"] != "nan"  # the SPG search ran and reported its improved fraction
             assert (cell / "summary.json").exists()
     again = subprocess.run(SUITE + args, cwd=ROOT, env=child_env(), capture_output=True, text=True)
     assert again.returncode == 0 and again.stderr.count("finished, skipped") == 2, again.stderr
