@@ -18,6 +18,12 @@ def probe_config(algo, **overrides):
     return resolve({**PROBE_SETTINGS, "algo": algo, **overrides})
 
 
+# XLA compiler options for a test program that runs longer than it compiles: LLVM's optimisation back on (conftest
+# turns it off for the tests' many small programs, whose compilation dominates). Pass as jax.jit(...,
+# compiler_options=OPTIMISED).
+OPTIMISED = {"xla_backend_optimization_level": 2}
+
+
 def train_probe(probe, algo, **overrides):
     """Train `algo` on a probe env; returns (trainer, final state, config, hparams)."""
     config, hparams = probe_config(algo, **overrides)
@@ -48,28 +54,29 @@ class SwitchProbe:
 
 def train_probes(members, algo, gammas, **overrides):
     """Train ``algo`` on each probe of ``members``, member i with discount ``gammas[i]``, all in one program (the
-    members vmapped, each from PRNG key 0 as ``train_probe``'s single run). Returns (trainer, final state of each
-    member). Each member's state is its own learner's: a lane of the vmap, which differs from a single run of
+    members vmapped, each from PRNG key 0 as ``train_probe``'s single run). Returns (trainer, {probe class: final state
+    of that member}). Each member's state is its own learner's: a lane of the vmap, which differs from a single run of
     that probe by float rounding only (the lanes share nothing; VecEnv's reset runs when any lane ended but
     changes only the envs that did)."""
     config, _ = probe_config(algo, **overrides)
     hparams = [probe_config(algo, gamma=gamma, **overrides)[1] for gamma in gammas]
     member_hparams = jax.tree.map(lambda *values: jnp.asarray(values, jnp.float32), *hparams)
+    lanes = {type(member): i for i, member in enumerate(members)}
+    if len(lanes) != len(members):
+        raise ValueError("train_probes: one member per probe class")
 
     def trainer_of(index):
         return make_train(config, env=VecEnv(SwitchProbe(members, index), config.episode_length), seed_axis="probe")
 
     indices = jnp.arange(len(members))
     init = jax.jit(jax.vmap(lambda i, key, hp: trainer_of(i).init(key, hp), in_axes=(0, None, 0)))
-    # LLVM's optimisation on for this program (conftest turns it off): its lanes make it run longer than it
-    # compiles, 13 s instead of 17 s for TD3's six probes (2-core CPU).
-    chunk = jax.jit(jax.vmap(lambda i, s: trainer_of(i).chunk(s)[0], axis_name="probe"),
-                    compiler_options={"xla_backend_optimization_level": 2})
+    # Its lanes make it run longer than it compiles: TD3's six probes 13 s instead of 17 s at -O0 (2-core CPU).
+    chunk = jax.jit(jax.vmap(lambda i, s: trainer_of(i).chunk(s)[0], axis_name="probe"), compiler_options=OPTIMISED)
     state = init(indices, jax.random.key(0), member_hparams)
     for _ in range(config.num_chunks):
         state = chunk(indices, state)
     trainer = make_train(config, env=VecEnv(members[0], config.episode_length))  # its networks serve every lane
-    return trainer, [jax.tree.map(lambda x: x[i], state) for i in range(len(members))]
+    return trainer, {cls: jax.tree.map(lambda x: x[i], state) for cls, i in lanes.items()}
 
 
 def q1(trainer, state, obs, actions):

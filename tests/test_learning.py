@@ -5,6 +5,7 @@ environments' analytic values (tests/test_probes.py) and the numpy references of
 import jax
 import numpy as np
 
+from helpers import OPTIMISED
 from spgjax import make_train, resolve
 
 
@@ -13,9 +14,8 @@ def _returns(settings):
                                    **settings))
     trainer = make_train(config)
     state = jax.jit(trainer.init)(jax.random.key(0), hparams)
-    # LLVM's optimisation on for this program (conftest turns it off for the tests' small ones): 400-300 networks
-    # make it run longer than it compiles, 49 s instead of 60 s for the test (2-core CPU).
-    chunk = jax.jit(trainer.chunk, donate_argnums=0, compiler_options={"xla_backend_optimization_level": 2})
+    # 400-300 networks make it run longer than it compiles: the test takes 49 s instead of 60 s at -O0 (2-core CPU).
+    chunk = jax.jit(trainer.chunk, donate_argnums=0, compiler_options=OPTIMISED)
     returns = []
     for _ in range(config.num_chunks):
         state, metrics = chunk(state)
@@ -25,7 +25,8 @@ def _returns(settings):
 
 # SPG with its Table 7.2 defaults (400-300 networks, batch 64, M = 8, sequential search, sigma^2 1 -> 0.01 over
 # the run) but Adam 1e-3: the thesis' 1e-4 is set for million-step runs and barely moves in 5,000 updates.
-# Measured on a 2-core CPU (seeds 0 / 1 / 2, before the optimisation level was set): -294 / -109 / -179 at the end, from about -1100 to -2000 untrained.
+# Measured on a 2-core CPU (seeds 0 / 1 / 2, compiled at -O0): -294 / -109 / -179 at the end, from about -1100 to
+# -2000 untrained.
 def test_spg_learns_reacher():
     returns = _returns(dict(algo="spg", actor_lr=1e-3, critic_lr=1e-3))
     assert np.all(np.isfinite(returns))

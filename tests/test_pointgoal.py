@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import spgjax.envs  # noqa: F401 - registers the PointGoal envs with brax
-from helpers import child_env
+from helpers import OPTIMISED, child_env
 from spgjax.envs import pointgoal as pg
 from spgjax.checkpoint import Checkpointer
 from spgjax.config import POINTGOAL_ENVS
@@ -122,9 +122,9 @@ def test_level0_full_observation_has_the_level1_layout(envs):
 def test_keepouts_hold_over_thousands_of_layouts(level):
     cfg = pg.LEVELS[level]
     n = 4000
-    # LLVM's optimisation on for this program (conftest turns it off): 4,000 layouts of parallel tries run longer
-    # than the program compiles, level 2's 27 s instead of 46 s (2-core CPU, under load).
-    sample = jax.jit(jax.vmap(lambda k: pg.sample_layout(k, cfg)), compiler_options={"xla_backend_optimization_level": 2})
+    # 4,000 layouts of parallel tries run longer than they compile: level 2's 27 s instead of 46 s at -O0 (2-core
+    # CPU, under load).
+    sample = jax.jit(jax.vmap(lambda k: pg.sample_layout(k, cfg)), compiler_options=OPTIMISED)
     layouts = sample(jax.random.split(jax.random.key(level), n))
     layouts = jax.device_get(layouts)
     failed = layouts["failed"] > 0

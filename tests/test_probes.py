@@ -6,7 +6,7 @@ own learner), built once per algorithm by a module fixture; each test then check
 import numpy as np
 import pytest
 
-from helpers import q1, train_probes
+from helpers import q1, train_probe, train_probes
 from spgjax.envs import probes
 from spgjax.registry import ALGORITHMS
 
@@ -23,8 +23,7 @@ GAMMAS = {probes.ConstantReward: DEFAULT_GAMMA, probes.ObservationReward: DEFAUL
 @pytest.fixture(scope="module", params=ALGOS)
 def trained(request):
     """algo -> (trainer, {probe class: that probe's final state})."""
-    trainer, states = train_probes([cls() for cls in GAMMAS], request.param, list(GAMMAS.values()))
-    return trainer, dict(zip(GAMMAS, states))
+    return train_probes([cls() for cls in GAMMAS], request.param, list(GAMMAS.values()))
 
 
 def _check(trained, probe, obs, actions, truth, tol=0.1):
@@ -72,21 +71,17 @@ def test_termination_is_not_bootstrapped(trained):
 
 def test_prioritised_spg_learns():
     gamma = 0.7
-    trainer, (two_step, action_reward) = train_probes([probes.TwoStep(), probes.ActionReward()], "spg",
-                                                      [gamma, gamma], per=True)
-    _check((trainer, {probes.TwoStep: two_step}), probes.TwoStep, np.array([[0.0], [1.0]]), np.zeros((2, 1)),
-           [gamma, 1.0])
+    trained = train_probes([probes.TwoStep(), probes.ActionReward()], "spg", [gamma, gamma], per=True)
+    _check(trained, probes.TwoStep, np.array([[0.0], [1.0]]), np.zeros((2, 1)), [gamma, 1.0])
     actions = np.linspace(-0.5, 1.0, 7)[:, None]
-    _check((trainer, {probes.ActionReward: action_reward}), probes.ActionReward, np.zeros((7, 1)), actions,
-           probes.ActionReward.q(None, actions, None))
+    _check(trained, probes.ActionReward, np.zeros((7, 1)), actions, probes.ActionReward.q(None, actions, None))
 
 
 def test_a_probe_lane_is_its_single_run():
     # train_probes' premise: a member's lane is the learner a run on that probe alone gives, to float rounding.
-    from helpers import train_probe
-
     # Two members, so that a leak between lanes would show.
-    trainer, (_, countdown) = train_probes([probes.TwoStep(), probes.Countdown()], "td3", [0.7, 0.9], steps=2000)
+    trainer, states = train_probes([probes.TwoStep(), probes.Countdown()], "td3", [0.7, 0.9], steps=2000)
+    countdown = states[probes.Countdown]
     alone_trainer, alone, *_ = train_probe(probes.Countdown(), "td3", gamma=0.9, steps=2000)
     obs = np.linspace(0.0, 1.0, 5)[:, None]
     lane, single = q1(trainer, countdown, obs, np.zeros((5, 1))), q1(alone_trainer, alone, obs, np.zeros((5, 1)))

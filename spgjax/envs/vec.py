@@ -127,9 +127,9 @@ class VecEnv:
     def step_cores(self, core, action: jax.Array):
         """The brax env's step of a batch of its states ``core`` with ``action`` [n, A] (no time limit, no reset)."""
         # Not wrapped in jax.jit to trace it once per process (a small PointGoal run.py process started in 41 s
-        # instead of 54 with it): under a multi-process seed sharding the nested jit's batched jaxpr closed over a
-        # sharded array, which cannot be lowered, and the program's rounding changed (the README's first command
-        # ended at 984.9 instead of 1137.15).
+        # instead of 54 with it): under jax.distributed the nested jit embedded the env's closed-over arrays as
+        # constants, and process 1 held one on process 0's device, which cannot be lowered; the program's
+        # rounding also changed (the README's first command ended at 984.9 instead of 1137.15).
         return jax.vmap(self.env.step)(core, action)
 
     def _reset(self, key: jax.Array, num_envs: int):
