@@ -31,6 +31,9 @@ TESTED: dict[str, tuple[str, ...]] = {
     # mujoco-mjx has no 4.0 release; 3.17 is the one that installs beside mujoco 4.0.
     "mujoco-mjx": ("3.17",),
     "numpy": ("2.4",),
+    # 0.7 imports in about 1.4 s instead of 8 ms (pyproject.toml says why); 0.6.0 in the development venv,
+    # 2026-12-17, with the whole suite.
+    "ml_dtypes": ("0.6",),
     "scipy": ("1.17",),  # spgjax.analysis; 1.17.1 in the development venv, 2026-12-17
 }
 

@@ -87,9 +87,22 @@ class VecEnv:
     def __init__(self, env, episode_length: int):
         self.env = env
         self.episode_length = int(episode_length)
+        # One env's step and reset as jitted functions, vmapped where they are used, so that JAX traces each once
+        # per process and reuses the jaxpr at every call site (the training steps, the resets of ended episodes,
+        # the in-chunk and final evaluations, the abstract reset below); inside a compiled program XLA inlines
+        # the call. Tracing an MJX step or reset takes 2.5-3 s on a 2-core CPU (PointGoal), and a run.py process
+        # traced them up to 8 times without this.
+        # Not under jax.distributed (more than one process): MJX's put_model, which brax's mjcf.load calls
+        # without a device, places the env's model on jax.devices()[0], a device of process 0, in every process.
+        # A top-level jit takes such closed-over arrays as arguments and JAX moves them between processes, but a
+        # nested jit embeds them as literals, which a process cannot read from another's device.
+        if jax.process_count() > 1:
+            self._step_one, self._reset_one = env.step, env.reset
+        else:
+            self._step_one, self._reset_one = jax.jit(env.step), jax.jit(env.reset)
         # The sizes from an abstract reset: brax's ``observation_size`` runs a reset eagerly, op by op, which costs
         # a run.py process about 3 s of dispatch and small compilations on a 2-core CPU before anything is trained.
-        first = jax.eval_shape(env.reset, jax.random.key(0))
+        first = jax.eval_shape(self._reset_one, jax.random.key(0))
         self.obs_size = int(first.obs.shape[-1])
         self.action_size = int(env.action_size)
         # Constrained tasks put their per-step cost indicator in state.info["cost"] (spgjax/envs/pointgoal.py).
@@ -126,14 +139,10 @@ class VecEnv:
 
     def step_cores(self, core, action: jax.Array):
         """The brax env's step of a batch of its states ``core`` with ``action`` [n, A] (no time limit, no reset)."""
-        # Not wrapped in jax.jit to trace it once per process (a small PointGoal run.py process started in 41 s
-        # instead of 54 with it): under jax.distributed the nested jit embedded the env's closed-over arrays as
-        # constants, and process 1 held one on process 0's device, which cannot be lowered; the program's
-        # rounding also changed (the README's first command ended at 984.9 instead of 1137.15).
-        return jax.vmap(self.env.step)(core, action)
+        return jax.vmap(self._step_one)(core, action)
 
     def _reset(self, key: jax.Array, num_envs: int):
-        return _strong(jax.vmap(self.env.reset)(jax.random.split(key, num_envs)))
+        return _strong(jax.vmap(self._reset_one)(jax.random.split(key, num_envs)))
 
     def reset(self, key: jax.Array, num_envs: int) -> VecEnvState:
         core = self._reset(key, num_envs)
