@@ -2,7 +2,6 @@
 after a kill, is skipped when finished, and its dry run lists the programs and their memory without running
 anything."""
 
-import csv
 import json
 import os
 import subprocess
@@ -11,7 +10,7 @@ import sys
 import pytest
 
 from helpers import child_env
-from test_cli import ROOT
+from test_cli import ROOT, _table
 from test_transfer import _kill_when
 
 SUITE = [sys.executable, os.path.join(ROOT, "experiments", "suite.py")]
@@ -59,8 +58,7 @@ def test_two_program_suite_runs_resumes_and_skips(tmp_path):
             assert config["hparams"]["actor_lr"] == 0.002 and config["train"]["batch_size"] == 32
             if algo == "spgr-td3":
                 assert config["hparams"]["spgr_alpha"] == 2.5 and config["hparams"]["sigma2_start"] == 0.7
-            with open(cell / "metrics.csv", newline="") as f:
-                rows = list(csv.DictReader(f))
+            rows = _table(cell / "metrics.csv")
             assert [int(r["step"]) for r in rows] == [200, 400]
             assert rows[-1]["improved"] != "nan"  # the SPG search ran and reported its improved fraction
             assert (cell / "summary.json").exists()
