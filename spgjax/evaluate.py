@@ -5,6 +5,7 @@
     python experiments/evaluate.py --run RUN_DIR --env pointgoal2      # on another env of the same sizes
     python experiments/evaluate.py --run RUN_DIR --video run.mp4       # or .gif; --html run.html (Brax envs)
     python experiments/evaluate.py --export RUN_DIR                    # policy.npz of an older run's checkpoint
+    python experiments/evaluate.py --run RUN_DIR --reward-terms        # where each seed's return comes from
 
 The protocol is the thesis' (and the runs' final evaluation): N deterministic episodes of the run's episode
 length (1000 steps), vectorised and jitted, reported per seed as return mean / max / std and, on constrained
@@ -15,6 +16,12 @@ same kind of device; ``--eval-seed`` draws other episodes (the same for every se
 ``--video`` renders episode 0 of the first seed evaluated through MuJoCo's offscreen renderer (spgjax.render):
 EGL by default without a display (``MUJOCO_GL=egl``; ``MUJOCO_GL=osmesa`` for the software OSMesa). ``--html``
 writes brax's own viewer for Brax envs (it loads its JavaScript from public CDNs when opened).
+
+``--reward-terms`` splits each seed's mean return over the same episodes into the env's reward terms (the Brax
+envs' metrics named ``reward_*``: ant's forward, survive, ctrl and contact terms, for one), with what they leave of
+the return (``rest``: zero where the terms make up the reward, as they do in Brax's locomotion envs), and the
+actions' mean |a| and the fraction of action components at the bound (|a| >= 0.99): a return sunk by control
+costs, an actor pinned at its bounds or a body that stops early reads off it.
 """
 
 from __future__ import annotations
@@ -61,6 +68,9 @@ def build_parser() -> Parser:
                         help="steps of the episode to render (default: the whole episode)")
     parser.add_argument("--width", type=int, default=480, help="video width in pixels")
     parser.add_argument("--height", type=int, default=360, help="video height in pixels")
+    parser.add_argument("--reward-terms", action="store_true",
+                        help="also split each seed's mean return into the env's reward terms (Brax envs), with the "
+                             "actions' mean |a| and fraction at the bound")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
     parser.add_argument("--quiet", action="store_true", help="print only the table")
     return parser
@@ -134,6 +144,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PolicyError as err:
         fail(str(err))
     config = rebuilt.config
+    terms = reward_term_names(rebuilt.vec_env) if args.reward_terms else ()
+    if args.reward_terms and not terms:
+        fail(f"--reward-terms: {config.env} reports no reward terms (Brax envs' metrics named reward_*)")
     episodes = args.episodes or config.final_eval_episodes
     index = np.asarray([file.seeds.index(s) for s in seeds])
     agents = jax.tree.map(lambda x: x[index], rebuilt.agent_states)
@@ -166,6 +179,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                        within_cost_limit=float(np.mean(result.costs[i] <= rebuilt.hparams.cost_limit)))
         rows.append(row)
     _print_table(rows, has_cost, rebuilt.hparams.cost_limit)
+    if terms:
+        split = jax.device_get(jax.jit(jax.vmap(
+            lambda agent, key: reward_terms(rebuilt.vec_env, rebuilt.policy, agent, key, episodes,
+                                            config.episode_length)))(agents, keys))
+        # In the table's order (a dict through jax comes back with its keys sorted).
+        order = ["return", *(name[len("reward_"):] for name in terms), "rest", "length", "abs_action", "at_bound"]
+        for i, row in enumerate(rows):
+            row["reward_terms"] = {name: float(split[name][i]) for name in order}
+        _print_terms(rows)
     report = {"run": file.path, "algo": config.algo, "trained_on": file.config.env, "env": config.env,
               "step": file.step, "episodes": episodes, "episode_length": config.episode_length,
               "eval_seed": args.eval_seed, "device": jax.devices()[0].device_kind, "jax": jax.__version__,
@@ -203,6 +225,66 @@ def _print_table(rows, has_cost: bool, cost_limit: float) -> None:
             line += (f"  {costs.mean():>10.2f}  {max(r['cost_max'] for r in rows):>9.0f}  "
                      f"{np.mean([r['within_cost_limit'] for r in rows]):>8.0%}")
         print(line)
+
+
+def reward_term_names(vec_env) -> tuple[str, ...]:
+    """The env's reward terms: the names of its state's metrics that start with ``reward_`` (Brax's locomotion
+    envs; none for PointGoal or the probes)."""
+    import jax
+
+    core = jax.eval_shape(lambda key: vec_env.reset(key, 1).core, jax.random.key(0))
+    metrics = getattr(core, "metrics", None) or {}
+    return tuple(sorted(name for name in metrics if name.startswith("reward_")))
+
+
+def reward_terms(vec_env, policy, agent, key, episodes: int, steps: int) -> dict:
+    """The episodes of ``evaluate(agent, key, episodes)`` (training.evaluation.evaluation_rollout, the same
+    episodes stepped the same way) split into the env's reward terms: for each term, the mean over the episodes of
+    its sum over each episode's steps; ``return``, the mean return; ``rest``, the return less the terms;
+    ``abs_action``, the mean |a| over the episodes' steps and action components; ``at_bound``, the fraction of
+    those with |a| >= 0.99; ``length``, the mean episode length. Jittable; vmap it over seeds."""
+    import jax
+    import jax.numpy as jnp
+
+    from spgjax.training.evaluation import evaluation_rollout
+
+    names = reward_term_names(vec_env)
+
+    def record(core):
+        return {name: core.metrics[name] for name in names}, core.obs, core.done
+
+    returns, _, (metrics, next_obs, done) = evaluation_rollout(vec_env, policy, agent, key, episodes, steps,
+                                                               record=record)
+    # The actions taken, recomputed from the observations they were taken on (the reset's, then each step's): the
+    # policy is deterministic, so these are the rollout's actions (up to the rounding of a differently batched
+    # matmul), and the rollout keeps its one signature.
+    first_obs = vec_env.reset(key, episodes).core.obs
+    obs = jnp.concatenate([first_obs[None], next_obs[:-1]], axis=0)  # [steps, episodes, O]
+    actions = jax.vmap(policy, in_axes=(None, 0))(agent, obs)  # [steps, episodes, A]
+    # Step t counts while no earlier step ended the episode: the rollout's own rule for its returns.
+    alive = jnp.cumprod(jnp.concatenate([jnp.ones_like(done[:1]), 1.0 - done[:-1]], axis=0), axis=0)
+
+    def episode_sum(values):  # [steps, episodes] -> the mean over episodes of the sum over alive steps
+        return jnp.mean(jnp.sum(jnp.where(alive > 0, values, 0.0), axis=0))
+
+    split = {name[len("reward_"):]: episode_sum(metrics[name]) for name in names}
+    out = {"return": jnp.mean(returns), **split}
+    out["rest"] = out["return"] - sum(split.values())
+    weight = alive[..., None] * jnp.ones_like(actions)
+    out["abs_action"] = jnp.sum(weight * jnp.abs(actions)) / jnp.sum(weight)
+    out["at_bound"] = jnp.sum(weight * (jnp.abs(actions) >= 0.99)) / jnp.sum(weight)
+    out["length"] = jnp.mean(jnp.sum(alive, axis=0))
+    return out
+
+
+def _print_terms(rows) -> None:
+    names = list(rows[0]["reward_terms"])
+    width = max(10, *(len(n) for n in names))
+    print("\n" + f"{'seed':>6}  " + "  ".join(f"{n:>{width}}" for n in names))
+    for r in rows:
+        terms = r["reward_terms"]
+        print(f"{r['seed']:>6}  " + "  ".join(f"{terms[n]:>{width}.3f}" if n in ("abs_action", "at_bound") else
+                                           f"{terms[n]:>{width}.2f}" for n in names))
 
 
 def _watch(args, rebuilt, agents, keys, episodes: int, expected_return: float, seed: int, log) -> None:

@@ -151,6 +151,7 @@ def test_older_run_without_policy_is_exported_from_its_checkpoint(run_dir, tmp_p
     (["--run", "{run}", "--json", "{run}/summary.json"], "already exists"),
     (["--run", "{tmp}"], "not an spgjax run folder"),
     (["--export", "{run}"], "already has"),
+    (["--run", "{run}", "--reward-terms"], "no reward terms"),
 ])
 def test_bad_input_is_one_line_and_exit_2(run_dir, tmp_path, args, needle):
     before = {p: os.path.getmtime(os.path.join(run_dir, p)) for p in os.listdir(run_dir)}
@@ -176,3 +177,47 @@ def test_load_policy_errors_are_one_line(run_dir, tmp_path):
     np.savez(tmp_path / "partial.npz", **{k: v for k, v in entries.items() if not k.startswith("actor_params")})
     with pytest.raises(PolicyError, match="lacks actor_params"):
         load_policy(str(tmp_path / "partial.npz"))
+
+
+def test_reward_terms_split_the_return_as_a_step_by_step_reference():
+    """evaluate.reward_terms against a Python loop over the same episodes: hopper (its reward is its forward, healthy
+    and ctrl terms) under a strong fixed policy, so that some episodes fall before the episode's end."""
+    from spgjax.envs import make_env
+    from spgjax.evaluate import reward_term_names, reward_terms
+
+    env, episodes, steps = make_env("hopper", "spring"), 3, 40
+    weights = 3.0 * jax.random.normal(jax.random.key(5), (env.obs_size, env.action_size))
+
+    def policy(w, obs):
+        return jnp.clip(jnp.sin(obs @ w) * 1.5, -1.0, 1.0)
+
+    key = jax.random.key(11)
+    split = jax.device_get(jax.jit(lambda w, k: reward_terms(env, policy, w, k, episodes, steps))(weights, key))
+    names = reward_term_names(env)
+    assert names == ("reward_ctrl", "reward_forward", "reward_healthy")
+    # The reference: the episodes stepped one at a time on the host, each summed until its first end.
+    core = env.reset(key, episodes).core
+    step = jax.jit(lambda core, w: (lambda a: (env.step_cores(core, a), a))(policy(w, core.obs)))
+    alive = np.ones(episodes)
+    sums = {name: np.zeros(episodes) for name in names}
+    total, length, abs_sum, bound, count = np.zeros(episodes), np.zeros(episodes), 0.0, 0.0, 0.0
+    for _ in range(steps):
+        core, action = step(core, weights)
+        action = np.asarray(action)
+        for name in names:
+            sums[name] += alive * np.asarray(core.metrics[name])
+        total += alive * np.asarray(core.reward)
+        length += alive
+        abs_sum += float(np.sum(alive[:, None] * np.abs(action)))
+        bound += float(np.sum(alive[:, None] * (np.abs(action) >= 0.99)))
+        count += float(np.sum(alive)) * env.action_size
+        alive = alive * (1.0 - np.asarray(core.done))
+    assert 0 < length.min() < steps, length  # an episode that ended early: the alive mask is exercised
+    np.testing.assert_allclose(split["return"], total.mean(), rtol=1e-5)
+    for name in names:
+        np.testing.assert_allclose(split[name[len("reward_"):]], sums[name].mean(), rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(split["rest"], 0.0, atol=1e-3)  # hopper's reward is the sum of its terms
+    np.testing.assert_allclose(split["length"], length.mean())
+    np.testing.assert_allclose(split["abs_action"], abs_sum / count, rtol=1e-5)
+    np.testing.assert_allclose(split["at_bound"], bound / count, rtol=1e-5)
+    assert 0 < split["at_bound"] < 1

@@ -145,3 +145,30 @@ def test_tensorboard_without_tensorboardx_is_refused_before_anything(monkeypatch
     with pytest.raises(ConfigError, match="needs tensorboardX"):
         _prepare(["--tensorboard", "--out", str(tmp_path / "r")], {})
     assert not (tmp_path / "r").exists()
+
+
+def test_reward_terms_table_averages_over_seeds(tmp_path):
+    def report(run, algo, values):
+        return {"run": run, "algo": algo, "env": "ant", "step": 3000, "episodes": 2,
+                "per_seed": [{"seed": i, "reward_terms": {"return": r, "ctrl": c, "abs_action": a}}
+                             for i, (r, c, a) in enumerate(values)]}
+
+    paths = []
+    for name, algo, values in [("td3", "td3", [(10.0, -1.0, 0.25), (20.0, -3.0, 0.75)]),
+                               ("per-spg", "spg", [(-4.0, -8.0, 0.5)])]:
+        paths.append(tmp_path / f"{name}.json")
+        paths[-1].write_text(json.dumps(report(f"runs/{name}/policy.npz", algo, values)))
+    table = tmp_path / "terms.md"
+    done = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "reward_terms_table.py"),
+                           *map(str, paths), "--out", str(table)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    rows = [line for line in table.read_text().splitlines() if line.startswith("| ")]
+    assert rows[0] == "| run | algorithm | seeds | return | ctrl | abs_action |"
+    assert rows[1:] == ["| td3 | td3 | 2 | 15.0 | -2.0 | 0.500 |", "| per-spg | spg | 1 | -4.0 | -8.0 | 0.500 |"]
+    # A file without reward terms (evaluate.py without --reward-terms) is one line and exit 2, nothing written.
+    plain = tmp_path / "plain.json"
+    plain.write_text(json.dumps({"per_seed": [{"seed": 0, "mean": 1.0}]}))
+    refused = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "reward_terms_table.py"),
+                              str(plain), "--out", str(tmp_path / "other.md")], capture_output=True, text=True)
+    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1, refused.stderr
+    assert "--reward-terms" in refused.stderr and not (tmp_path / "other.md").exists()
