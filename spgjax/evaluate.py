@@ -270,7 +270,7 @@ def reward_terms(vec_env, policy, agent, key, episodes: int, steps: int) -> dict
     split = {name[len("reward_"):]: episode_sum(metrics[name]) for name in names}
     out = {"return": jnp.mean(returns), **split}
     out["rest"] = out["return"] - sum(split.values())
-    weight = alive[..., None] * jnp.ones_like(actions)
+    weight = jnp.broadcast_to(alive[..., None], actions.shape)  # each action component of an alive step
     out["abs_action"] = jnp.sum(weight * jnp.abs(actions)) / jnp.sum(weight)
     out["at_bound"] = jnp.sum(weight * (jnp.abs(actions) >= 0.99)) / jnp.sum(weight)
     out["length"] = jnp.mean(jnp.sum(alive, axis=0))

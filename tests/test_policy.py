@@ -197,7 +197,11 @@ def test_reward_terms_split_the_return_as_a_step_by_step_reference():
     assert names == ("reward_ctrl", "reward_forward", "reward_healthy")
     # The reference: the episodes stepped one at a time on the host, each summed until its first end.
     core = env.reset(key, episodes).core
-    step = jax.jit(lambda core, w: (lambda a: (env.step_cores(core, a), a))(policy(w, core.obs)))
+    @jax.jit
+    def step(core, w):
+        action = policy(w, core.obs)
+        return env.step_cores(core, action), action
+
     alive = np.ones(episodes)
     sums = {name: np.zeros(episodes) for name in names}
     total, length, abs_sum, bound, count = np.zeros(episodes), np.zeros(episodes), 0.0, 0.0, 0.0
