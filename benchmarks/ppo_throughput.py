@@ -115,7 +115,7 @@ def brax_sps(env: str, num_envs: int, args) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--envs", nargs="+", default=["halfcheetah"])
     parser.add_argument("--num-envs", nargs="+", type=int, default=[256, 1024])
     parser.add_argument("--unroll-length", type=int, default=5)

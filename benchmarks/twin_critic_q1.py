@@ -28,7 +28,7 @@ OBS_SIZE, ACTION_SIZE = 17, 6  # halfcheetah
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--rounds", type=int, default=15, help="alternating timed calls of each form")
     parser.add_argument("--grads-per-call", type=int, default=20)

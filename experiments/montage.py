@@ -47,7 +47,7 @@ def read_frames(path: str):
 
 
 def main(argv=None) -> int:
-    parser = Parser(description=__doc__.splitlines()[0])
+    parser = Parser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("video", help="a .gif or .mp4 (evaluate.py --video)")
     parser.add_argument("--frames", type=int, default=5, help="how many frames, evenly spaced from first to last")
     parser.add_argument("--title", default=None, help="a title above the strip")

@@ -227,7 +227,7 @@ def dry_run(plan) -> int:
 
 
 def main(argv=None) -> int:
-    parser = OneLineParser(description=__doc__.split("\n")[0])
+    parser = OneLineParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("section", choices=sorted(SECTIONS), help="; ".join(f"{k}: {v['what']}"
                                                                            for k, v in SECTIONS.items()))
     parser.add_argument("--out", default="results/suite", help="the suite's folder (default results/suite)")

@@ -256,3 +256,26 @@ def _same_policy(a, b):
         assert sorted(x.files) == sorted(y.files)
         for name in x.files:
             np.testing.assert_array_equal(x[name], y[name])
+
+
+def test_script_help_descriptions_are_whole_paragraphs():
+    """Every script whose --help description comes from its docstring shows the docstring's whole first paragraph:
+    its first line alone stopped mid-sentence in four of them."""
+    import ast
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    checked = 0
+    for folder in ("experiments", "benchmarks"):
+        for name in sorted(os.listdir(os.path.join(root, folder))):
+            if not name.endswith(".py"):
+                continue
+            path = os.path.join(root, folder, name)
+            with open(path) as f:
+                tree = ast.parse(f.read())
+            doc = ast.get_docstring(tree, clean=False)
+            for node in ast.walk(tree):
+                if isinstance(node, ast.keyword) and node.arg == "description" and "__doc__" in ast.unparse(node.value):
+                    shown = eval(compile(ast.Expression(node.value), path, "eval"), {"__doc__": doc})
+                    assert shown == " ".join(doc.split("\n\n")[0].split()), f"{folder}/{name}: {shown!r}"
+                    checked += 1
+    assert checked >= 15  # the scripts that take their description from the docstring
