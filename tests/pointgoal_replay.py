@@ -3,8 +3,7 @@
 Two replays per recorded episode, both on the recorded layout and with the recorded actions:
 
 - one-step ("forced"): every step starts from Safety-Gymnasium's recorded physical state of the step before
-  (robot pose and velocity, vase positions and velocities), so errors do not compound; all steps run at once
-  under vmap.
+  (robot pose and velocity, vase positions and velocities), so errors do not compound.
 - open loop: spgjax's own state evolves for the whole episode (a lax.scan).
 
 Goal respawns draw from each simulator's own random stream, so in both replays the recorded new goal replaces
@@ -66,21 +65,25 @@ def _outputs(state):
 
 
 def make_replay(env: pg.PointGoal):
-    """A function ep -> (one-step outputs, open-loop outputs, obs at reset), outputs [T, ...]; compiled once."""
+    """A function ep -> (one-step outputs, open-loop outputs, obs at reset), outputs [T, ...]; compiled once.
+
+    Both replays run in one scan whose body steps two states one after the other (an inner scan): the one-step replay's state,
+    rebuilt each step from the reset state and the recorded physics of the step before, and the open-loop state
+    the scan carries. So the program holds one copy of the MJX step instead of one per replay: that copy's
+    compilation is most of a fixture level's time (the steps themselves take about a second an episode)."""
     nv = env.config.num_vases
 
-    def one_step(start, agent, vases_qpos, vases_qvel, goal, action, goal_next):
-        state = _with_goal(env, _with_physics(env, start, agent, vases_qpos, vases_qvel), goal)
-        return _outputs(_with_goal(env, env.step(state, action), goal_next))
-
-    def body(state, inputs):
-        action, goal_next = inputs
-        state = _with_goal(env, env.step(state, action), goal_next)
-        return state, _outputs(state)
+    def body(open_state, inputs, start):
+        agent, vases_qpos, vases_qvel, goal, action, goal_next = inputs
+        forced = _with_goal(env, _with_physics(env, start, agent, vases_qpos, vases_qvel), goal)
+        pair = jax.tree.map(lambda f, o: jnp.stack([f, o]), forced, open_state)
+        # A scan over the pair, not a vmap: each state steps as it would alone (a batched step rounds differently,
+        # and the open loop's vase pushes amplify that).
+        _, stepped = jax.lax.scan(lambda _, s: (None, _with_goal(env, env.step(s, action), goal_next)), None, pair)
+        return jax.tree.map(lambda x: x[1], stepped), jax.vmap(_outputs)(stepped)
 
     reset_to = jax.jit(env.reset_to)
-    forced_fn = jax.jit(jax.vmap(one_step, in_axes=(None, 0, 0, 0, 0, 0, 0)))
-    open_fn = jax.jit(lambda s, a, g: jax.lax.scan(body, s, (a, g))[1])
+    both_fn = jax.jit(lambda start, inputs: jax.lax.scan(lambda s, x: body(s, x, start), start, inputs)[1])
 
     def replay(ep):
         f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
@@ -93,9 +96,9 @@ def make_replay(env: pg.PointGoal):
         vq, vqd = f32(ep["vases_qpos"]).reshape(steps, nv, 7), f32(ep["vases_qvel"]).reshape(steps, nv, 6)
         prev_vq = jnp.concatenate([f32(ep["vases_qpos0"]).reshape(1, nv, 7), vq[:-1]])
         prev_vqd = jnp.concatenate([jnp.zeros((1, nv, 6)), vqd[:-1]])
-        forced = forced_fn(start, prev_agent, prev_vq, prev_vqd, prev_goal, actions, goal_after)
-        open_loop = open_fn(start, actions, goal_after)
-        return jax.device_get(forced), jax.device_get(open_loop), jax.device_get(start.obs)
+        outputs = jax.device_get(both_fn(start, (prev_agent, prev_vq, prev_vqd, prev_goal, actions, goal_after)))
+        forced, open_loop = ({k: v[:, lane] for k, v in outputs.items()} for lane in (0, 1))
+        return forced, open_loop, jax.device_get(start.obs)
 
     return replay
 
