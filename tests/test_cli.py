@@ -132,10 +132,12 @@ def ddpg_run(tmp_path_factory):
     return out
 
 
-def test_outputs_extension_determinism_kill_and_resume(ddpg_run, tmp_path):
-    """A run's outputs; the same command extended, and killed and resumed, give the files of a run asked for the
-    longer length from the start (one test, so that the 1000-step run is trained once for both comparisons). The
-    run is resumed from a copy of its folder: a run folder moved elsewhere continues."""
+def test_outputs_extension_and_determinism(ddpg_run, tmp_path):
+    """A run's outputs; the same command extended gives the files of a run asked for the longer length from the
+    start. The run is resumed from a copy of its folder: a run folder moved elsewhere continues. (A run killed
+    with SIGKILL and resumed is held to the files of the run never stopped by the grid test below, whose cells are
+    written by the same loop, and by test_ppo_cli for the on-policy loop: a third pair of processes here checked
+    no code path those two do not.)"""
     shutil.copytree(ddpg_run, tmp_path / "a")
     for name in ["config.json", "metrics.csv", "summary.json", "checkpoints"]:
         assert (tmp_path / "a" / name).exists()
@@ -153,20 +155,10 @@ def test_outputs_extension_determinism_kill_and_resume(ddpg_run, tmp_path):
     # the determinism check (tests/test_train.py checks it within one process).
     longer = run(["--resume", str(tmp_path / "a"), "--steps", "1000", "--quiet"])
     assert longer.returncode == 0, longer.stderr
-    # (--checkpoint-every 400: the killed run below has the same configuration, which its policy file records.)
-    whole = DDPG + ["--steps", "1000", "--checkpoint-every", "400"]
-    fresh = run(whole + ["--out", str(tmp_path / "c")])
+    fresh = run(DDPG + ["--steps", "1000", "--out", str(tmp_path / "c")])
     assert fresh.returncode == 0, fresh.stderr
     assert _table(tmp_path / "a" / "metrics.csv") == _table(tmp_path / "c" / "metrics.csv")
     assert (tmp_path / "a" / "summary.json").read_text() == (tmp_path / "c" / "summary.json").read_text()
-    # Killed (SIGKILL, no clean-up) once its first checkpoint is complete, then resumed: the same files.
-    out = tmp_path / "killed"
-    kill_at_checkpoint(whole + ["--out", str(out)], out, 400)
-    resumed = run(["--resume", str(out), "--quiet"])
-    assert resumed.returncode == 0, resumed.stderr
-    assert (out / "summary.json").read_text() == (tmp_path / "c" / "summary.json").read_text()
-    assert _table(out / "metrics.csv") == _table(tmp_path / "c" / "metrics.csv")
-    _same_policy(out, tmp_path / "c")
     assert {r["seed"] for r in rows} == {"0", "1"}
     assert {"test_return", "fps", "critic_loss", "actor_loss", "q_mean"} <= set(rows[0])
     summary = json.loads((tmp_path / "a" / "summary.json").read_text())
