@@ -44,7 +44,10 @@ def test_sigint_during_compilation_then_same_command_runs(tmp_path):
 @pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_signal_during_training_saves_a_checkpoint(tmp_path, signum, code):
     out = tmp_path / "run"
-    proc = _start(TINY + ["--algo", "td3", "--steps", "20000", "--checkpoint-every", "0", "--out", str(out)])
+    # --buffer-size 400: the replay of the 400-step run above, so that its chunk program comes from the session's
+    # compilation cache (tests/conftest.py) instead of being compiled again for a 20,000-slot buffer.
+    proc = _start(TINY + ["--algo", "td3", "--steps", "20000", "--buffer-size", "400", "--checkpoint-every", "0",
+                          "--out", str(out)])
     _wait_for(lambda: (out / "metrics.csv").exists() and len(_table(out / "metrics.csv")) >= 1, proc)
     proc.send_signal(signum)
     _, err = proc.communicate(timeout=120)

@@ -68,7 +68,9 @@ def test_vmap_over_seeds_equals_each_seed_alone(seed_axis):
                            state.agent.actor_params["params"]["Dense_0"]["kernel"][1])
 
 
-@pytest.mark.parametrize("algo, extra", [("ddpg", {}), ("spg", {"per": True})])
+# DDPG at 400 steps: the program test_sweep_of_per_member_hyperparameters_equals_each_member_alone runs alone, so
+# that the second test loads it from the session's compilation cache (tests/conftest.py) instead of compiling it.
+@pytest.mark.parametrize("algo, extra", [("ddpg", {"steps": 400}), ("spg", {"per": True})])
 def test_deterministic(algo, extra):
     trainer, config, hparams = _setup(algo, **extra)
     a, ma = _run_single(trainer, config, hparams, 0)
