@@ -3,6 +3,7 @@ import os
 import shutil
 import sys
 import tempfile
+from importlib import metadata
 
 # Tests run on the CPU and must be reproducible; keep XLA to the cores CI has.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -13,8 +14,19 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # tolerances above float32 rounding (test_pointgoal's vase pushes avoid the box-on-box contact whose contact
 # points turn on rounding: see _drive_into_vases).
 OPT_FLAG = "--xla_backend_optimization_level=0"
-if OPT_FLAG not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), OPT_FLAG) if f)
+# And XLA's CPU loop emitters instead of its newer MLIR fusion emitters, for the same reason: they compile about a
+# fifth faster (a cold run.py process of test_cli's DDPG run 31.7 s instead of 39.0 s, a PointGoal level-1 fixture
+# replay 49 s instead of 63 s, 2-core CPU, jaxlib 0.10.2). The flag is set only for the jaxlib minor versions it
+# was checked on: XLA aborts the process on a flag it does not know, and a later jaxlib may drop this one.
+FAST_COMPILE_FLAGS = [OPT_FLAG]
+try:
+    if metadata.version("jaxlib").startswith("0.10."):
+        FAST_COMPILE_FLAGS.append("--xla_cpu_use_fusion_emitters=false")
+except metadata.PackageNotFoundError:  # no jaxlib distribution found: XLA's default emitters
+    pass
+for _flag in FAST_COMPILE_FLAGS:
+    if _flag not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), _flag) if f)
 # One persistent compilation cache for the session, shared with the run.py processes the tests start (they
 # inherit the environment): a kill-and-resume or an extension test compiles the same chunk in three processes,
 # and most of a small run's time is its compilation. A loaded executable is the compiled one, so results do not
@@ -26,13 +38,14 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
-# The test files whose tests take longest, longest first (pytest --durations, 2-core CPU, 2026-12-17). The suite
-# runs on two workers a file at a time (--dist loadfile in pyproject.toml, so a module's fixtures are built once);
-# the longest files go first so that neither worker is left with a long file at the end.
-LONGEST_FIRST = ("test_pointgoal.py", "test_train.py", "test_pointgoal_fixtures.py", "test_cli.py", "test_sharding.py",
-                 "test_policy.py", "test_robust.py", "test_transfer.py", "test_ppo_cli.py", "test_probes.py",
-                 "test_suite.py", "test_lagrangian.py", "test_gym.py", "test_learning.py", "test_envs.py",
-                 "test_safe_spg.py")
+# The test files whose tests take longest, longest first (pytest --durations of the whole suite, 2-core CPU,
+# 2026-12-18, less what this session's changes took off). The suite runs on two workers a file at a time
+# (--dist loadfile in pyproject.toml, so a module's fixtures are built once); the longest files go first so that
+# neither worker is left with a long file at the end.
+LONGEST_FIRST = ("test_pointgoal.py", "test_train.py", "test_policy.py", "test_cli.py", "test_sharding.py",
+                 "test_robust.py", "test_probes.py", "test_ppo_cli.py", "test_transfer.py",
+                 "test_pointgoal_fixtures.py", "test_lagrangian.py", "test_suite.py", "test_learning.py",
+                 "test_safe_spg.py", "test_gym.py", "test_envs.py", "test_onpolicy.py", "test_checkpoint.py")
 
 
 def pytest_collection_modifyitems(config, items):

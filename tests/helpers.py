@@ -86,9 +86,9 @@ def q1(trainer, state, obs, actions):
 
 def child_env(xla_flags: str = "", **variables) -> dict:
     """The environment of a run.py (or other script) process a test starts: this one's, with LLVM's optimisation
-    off in XLA's CPU backend. The tests' runs are tiny, so compiling dominates them: about 15 s instead of 23 s
-    for a two-seed TD3 chunk (2-core CPU). The program's operations are the same, and every comparison a test
-    makes is between processes run alike."""
+    off in XLA's CPU backend (and the other flags of conftest.FAST_COMPILE_FLAGS, inherited). The tests' runs are
+    tiny, so compiling dominates them: about 15 s instead of 23 s for a two-seed TD3 chunk (2-core CPU). The
+    program's operations are the same, and every comparison a test makes is between processes run alike."""
     inherited = os.environ.get("XLA_FLAGS", "")  # conftest.py already turns the optimisation off in this process
     level = "" if "--xla_backend_optimization_level=0" in inherited else "--xla_backend_optimization_level=0"
     flags = " ".join(f for f in (inherited, level, xla_flags) if f)

@@ -67,10 +67,11 @@ def _outputs(state):
 def make_replay(env: pg.PointGoal):
     """A function ep -> (one-step outputs, open-loop outputs, obs at reset), outputs [T, ...]; compiled once.
 
-    Both replays run in one scan whose body steps two states one after the other (an inner scan): the one-step replay's state,
-    rebuilt each step from the reset state and the recorded physics of the step before, and the open-loop state
-    the scan carries. So the program holds one copy of the MJX step instead of one per replay: that copy's
-    compilation is most of a fixture level's time (the steps themselves take about a second an episode)."""
+    Both replays run in one scan whose body steps two states one after the other (an inner scan): the one-step
+    replay's state, rebuilt each step from the reset state and the recorded physics of the step before, and the
+    open-loop state the scan carries. So the program holds one copy of the MJX step instead of one per replay:
+    that copy's compilation is most of a fixture level's time (the steps themselves take about a second an
+    episode)."""
     nv = env.config.num_vases
 
     def body(open_state, inputs, start):
