@@ -3,7 +3,6 @@ import os
 import shutil
 import sys
 import tempfile
-from importlib import metadata
 
 # Tests run on the CPU and must be reproducible; keep XLA to the cores CI has.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -14,19 +13,8 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # tolerances above float32 rounding (test_pointgoal's vase pushes avoid the box-on-box contact whose contact
 # points turn on rounding: see _drive_into_vases).
 OPT_FLAG = "--xla_backend_optimization_level=0"
-# And XLA's CPU loop emitters instead of its newer MLIR fusion emitters, for the same reason: they compile about a
-# fifth faster (a cold run.py process of test_cli's DDPG run 31.7 s instead of 39.0 s, a PointGoal level-1 fixture
-# replay 49 s instead of 63 s, 2-core CPU, jaxlib 0.10.2). The flag is set only for the jaxlib minor versions it
-# was checked on: XLA aborts the process on a flag it does not know, and a later jaxlib may drop this one.
-FAST_COMPILE_FLAGS = [OPT_FLAG]
-try:
-    if metadata.version("jaxlib").startswith("0.10."):
-        FAST_COMPILE_FLAGS.append("--xla_cpu_use_fusion_emitters=false")
-except metadata.PackageNotFoundError:  # no jaxlib distribution found: XLA's default emitters
-    pass
-for _flag in FAST_COMPILE_FLAGS:
-    if _flag not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), _flag) if f)
+if OPT_FLAG not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), OPT_FLAG) if f)
 # One persistent compilation cache for the session, shared with the run.py processes the tests start (they
 # inherit the environment): a kill-and-resume or an extension test compiles the same chunk in three processes,
 # and most of a small run's time is its compilation. A loaded executable is the compiled one, so results do not

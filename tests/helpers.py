@@ -84,14 +84,30 @@ def q1(trainer, state, obs, actions):
                                          jnp.asarray(actions, jnp.float32))[0]
 
 
+def _loop_emitters_flag() -> str:
+    """XLA's CPU loop emitters instead of its newer MLIR fusion emitters, for the processes the tests start: they
+    compile about a fifth faster (a cold run.py process of test_cli's DDPG run 31.7 s instead of 39.0 s, 2-core
+    CPU, jaxlib 0.10.2). Not for the test processes themselves: their comparisons of a batched program against
+    the unbatched one (test_gym, test_probes' lanes, test_policy's reward terms) round differently under these
+    emitters and then exceed their float32 tolerances. Set only on the jaxlib minor version it was checked on:
+    XLA aborts a process on a flag it does not know, and a later jaxlib may drop this one."""
+    from importlib import metadata
+
+    try:
+        return "--xla_cpu_use_fusion_emitters=false" if metadata.version("jaxlib").startswith("0.10.") else ""
+    except metadata.PackageNotFoundError:
+        return ""
+
+
 def child_env(xla_flags: str = "", **variables) -> dict:
     """The environment of a run.py (or other script) process a test starts: this one's, with LLVM's optimisation
-    off in XLA's CPU backend (and the other flags of conftest.FAST_COMPILE_FLAGS, inherited). The tests' runs are
-    tiny, so compiling dominates them: about 15 s instead of 23 s for a two-seed TD3 chunk (2-core CPU). The
+    off in XLA's CPU backend and its loop emitters (``_loop_emitters_flag``). The tests' runs are tiny, so
+    compiling dominates them: about 15 s instead of 23 s for a two-seed TD3 chunk at -O0 (2-core CPU). The
     program's operations are the same, and every comparison a test makes is between processes run alike."""
     inherited = os.environ.get("XLA_FLAGS", "")  # conftest.py already turns the optimisation off in this process
     level = "" if "--xla_backend_optimization_level=0" in inherited else "--xla_backend_optimization_level=0"
-    flags = " ".join(f for f in (inherited, level, xla_flags) if f)
+    emitters = "" if "xla_cpu_use_fusion_emitters" in inherited else _loop_emitters_flag()
+    flags = " ".join(f for f in (inherited, level, emitters, xla_flags) if f)
     return dict(os.environ, XLA_FLAGS=flags, **variables)
 
 
