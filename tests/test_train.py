@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from spgjax import make_train, resolve
-from spgjax.replay import Transition
 
 SMALL = dict(env="inverted_pendulum", steps=600, eval_every=200, warmup_steps=200, batch_size=32,
              actor_hidden=(32, 32), critic_hidden=(32, 32), episode_length=100, final_eval_episodes=2)
