@@ -81,7 +81,7 @@ def make_replay(env: pg.PointGoal):
         # A scan over the pair, not a vmap: each state steps as it would alone (a batched step rounds differently,
         # and the open loop's vase pushes amplify that).
         _, stepped = jax.lax.scan(lambda _, s: (None, _with_goal(env, env.step(s, action), goal_next)), None, pair)
-        return jax.tree.map(lambda x: x[1], stepped), jax.vmap(_outputs)(stepped)
+        return jax.tree.map(lambda x: x[1], stepped), _outputs(stepped)  # each output [2, ...]: lane 0 forced
 
     reset_to = jax.jit(env.reset_to)
     both_fn = jax.jit(lambda start, inputs: jax.lax.scan(lambda s, x: body(s, x, start), start, inputs)[1])
