@@ -5,7 +5,8 @@
 
 Every run folder at or below the paths given (experiments/run.py's --out; a suite folder; a chain folder) is
 read. Runs of one algorithm on one env are pooled over their seeds when their settings agree (seed fields
-apart); runs that differ in settings are kept apart, each labelled by its folder. Writes to --out (default: the
+apart); runs that differ in settings are kept apart, each labelled by its folder (with as much of its path
+as tells them apart). Writes to --out (default: the
 first path, or its parent when it is itself a run folder):
 
     report.md          per env and algorithm: the final evaluation (mean over seeds of each seed's mean over its
@@ -43,9 +44,25 @@ def _settings(run) -> str:
     return json.dumps([train, run["hparams"]], sort_keys=True, default=str)
 
 
+def _folder_labels(members: list[dict]) -> list[str]:
+    """Each run's folder as few trailing path parts as tell runs of different settings apart: its name alone
+    where that does, else more of its path (``q1/hopper/td3`` beside ``q16/hopper/td3``, two suite folders of one
+    grid at two settings, whose runs would otherwise pool under one label)."""
+    parts = [os.path.normpath(os.path.abspath(r["folder"])).split(os.sep) for r in members]
+    settings = [_settings(r) for r in members]
+    for k in range(1, max(map(len, parts)) + 1):
+        names = ["/".join(p[-k:]) for p in parts]
+        by_name = defaultdict(set)
+        for name, setting in zip(names, settings):
+            by_name[name].add(setting)
+        if all(len(found) == 1 for found in by_name.values()):
+            return names
+    raise AssertionError("two run folders of different settings at one path")  # a folder holds one run
+
+
 def group_runs(runs: list[dict]) -> dict[tuple[str, str], list[dict]]:
     """(env, label) -> runs. The label is the algorithm; where one env and algorithm have runs of different
-    settings, each such run's label adds its folder's name."""
+    settings, each such run's label adds its folder (``_folder_labels``)."""
     by_algo = defaultdict(list)
     for run in runs:
         by_algo[(run["train"].get("env", "?"), run["train"].get("algo", "?"))].append(run)
@@ -54,8 +71,8 @@ def group_runs(runs: list[dict]) -> dict[tuple[str, str], list[dict]]:
         if len({_settings(r) for r in members}) == 1:
             groups[(env, algo)] = members
         else:
-            for r in members:
-                groups.setdefault((env, f"{algo} ({os.path.basename(r['folder'])})"), []).append(r)
+            for r, folder in zip(members, _folder_labels(members)):
+                groups.setdefault((env, f"{algo} ({folder})"), []).append(r)
     return dict(sorted(groups.items()))
 
 

@@ -74,8 +74,12 @@ def test_report_on_synthetic_runs(tmp_path):
     # Two seeds of one experiment in two folders pool; another setting stays apart, named by its folder.
     _run_folder(suite / "ant" / "ddpg-a", "ddpg", "ant", [2.0], settings={"batch_size": 64})
     _run_folder(suite / "ant" / "ddpg-b", "ddpg", "ant", [4.0], settings={"batch_size": 256})
+    # Two suite folders of one grid at two settings: their runs' folders share a name, so more of the path tells
+    # them apart (pooled under one label, the two seeds would give 2.00).
+    _run_folder(suite / "n1" / "walker2d" / "td3", "td3", "walker2d", [1.0], settings={"num_envs": 1})
+    _run_folder(suite / "n16" / "walker2d" / "td3", "td3", "walker2d", [3.0], settings={"num_envs": 16})
     (suite / "notes").mkdir()  # not a run folder: skipped
-    assert len(find_runs([str(suite)])) == 7
+    assert len(find_runs([str(suite)])) == 9
     result = subprocess.run(REPORT + [str(suite)], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     report = (suite / "report.md").read_text()
@@ -83,6 +87,8 @@ def test_report_on_synthetic_runs(tmp_path):
     low, high = bootstrap_ci([10.0, 20.0, 30.0])
     assert f"| hopper | spg | 3 | 200 | 20.00 [{low:.2f}, {high:.2f}] | 30.00 | 8.16 |" in report
     assert "| ant | ddpg (ddpg-a) | 1 | 200 | 2.00 [2.00, 2.00] |" in report
+    assert "| walker2d | td3 (n1/walker2d/td3) | 1 | 200 | 1.00 [1.00, 1.00] |" in report
+    assert "| walker2d | td3 (n16/walker2d/td3) | 1 | 200 | 3.00 [3.00, 3.00] |" in report
     assert "| pointgoal1 | td3-lag | 2 | 200 | 3.00 [2.00, 4.00] | 4.00 | 1.00 | 30.0 [10.0, 50.0] | 0.50 | 50 | 100 |" \
         in report
     data = json.loads((suite / "report.json").read_text())
