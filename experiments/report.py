@@ -5,9 +5,8 @@
 
 Every run folder at or below the paths given (experiments/run.py's --out; a suite folder; a chain folder) is
 read. Runs of one algorithm on one env are pooled over their seeds when their settings agree (seed fields
-apart); runs that differ in settings are kept apart, each labelled by its folder (with as much of its path
-as tells them apart). Writes to --out (default: the
-first path, or its parent when it is itself a run folder):
+apart); runs that differ in settings are kept apart, each labelled by its folder (with as much of its path as
+tells them apart). Writes to --out (default: the first path, or its parent when it is itself a run folder):
 
     report.md          per env and algorithm: the final evaluation (mean over seeds of each seed's mean over its
                        final episodes, with a 95% bootstrap interval over seeds; max and std over all final
