@@ -43,20 +43,20 @@ def _settings(run) -> str:
     return json.dumps([train, run["hparams"]], sort_keys=True, default=str)
 
 
-def _folder_labels(members: list[dict]) -> list[str]:
-    """Each run's folder as few trailing path parts as tell runs of different settings apart: its name alone
-    where that does, else more of its path (``q1/hopper/td3`` beside ``q16/hopper/td3``, two suite folders of one
-    grid at two settings, whose runs would otherwise pool under one label)."""
+def _folder_labels(members: list[dict], settings: list[str]) -> list[str]:
+    """Each run's folder as few trailing path parts as tell runs of different ``settings`` (``_settings`` of each
+    member) apart: its name alone where that does, else more of its path (``q1/hopper/td3`` beside
+    ``q16/hopper/td3``, two suite folders of one grid at two settings, whose runs would otherwise pool under one
+    label). The whole path always does: a folder holds one run."""
     parts = [os.path.normpath(os.path.abspath(r["folder"])).split(os.sep) for r in members]
-    settings = [_settings(r) for r in members]
     for k in range(1, max(map(len, parts)) + 1):
         names = ["/".join(p[-k:]) for p in parts]
         by_name = defaultdict(set)
         for name, setting in zip(names, settings):
             by_name[name].add(setting)
         if all(len(found) == 1 for found in by_name.values()):
-            return names
-    raise AssertionError("two run folders of different settings at one path")  # a folder holds one run
+            break
+    return names
 
 
 def group_runs(runs: list[dict]) -> dict[tuple[str, str], list[dict]]:
@@ -67,10 +67,11 @@ def group_runs(runs: list[dict]) -> dict[tuple[str, str], list[dict]]:
         by_algo[(run["train"].get("env", "?"), run["train"].get("algo", "?"))].append(run)
     groups = {}
     for (env, algo), members in by_algo.items():
-        if len({_settings(r) for r in members}) == 1:
+        settings = [_settings(r) for r in members]
+        if len(set(settings)) == 1:
             groups[(env, algo)] = members
         else:
-            for r, folder in zip(members, _folder_labels(members)):
+            for r, folder in zip(members, _folder_labels(members, settings)):
                 groups.setdefault((env, f"{algo} ({folder})"), []).append(r)
     return dict(sorted(groups.items()))
 
