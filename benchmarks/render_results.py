@@ -354,7 +354,11 @@ def main() -> None:
             "simulates at most 3 vases at once, the others asleep). `faithful`: MuJoCo's solver budget (100 and 50) "
             "and every vase simulated, the model before issue 16. `it1`: 1 iteration and 4 line-search steps, which "
             "misses the fixtures' vase-contact limits (for scale only). `ms/step`: wall time of one vector step, "
-            "all envs at once (the latency a test episode or a few-env training step waits for).", ""]
+            "all envs at once (the latency a test episode or a few-env training step waits for). The two CPU "
+            "tables of 2026-12-18 time the step's program before 11d36a9 (ebb82fa: two copies of the forward pass, "
+            "in the substep scan and after it) and after it (one copy, in a scan of substeps + 1 passes), run one "
+            "after the other on one machine: compilation 5-31% shorter; steps/s 4-5% lower at 1 env (the discarded Euler "
+            "step), level 1 at 64 envs 28% higher, level 2 at 64 envs unchanged.", ""]
     for data in _load("*pointgoal_*.json"):
         if not all("model" in r for r in data["results"]):
             continue
