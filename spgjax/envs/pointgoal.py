@@ -572,8 +572,8 @@ class PointGoal(_BraxEnv):
         # on every pass but the last. The same operations on the same values as `substeps` x (forward, Euler) and a
         # closing forward, so the same numbers; but the forward pass, most of the step's operations, is traced and
         # compiled once: a fifth off a PointGoal run.py process (a TD3-Lag run, 93 s to 73 s on the 2-core CPU,
-        # its files unchanged). A select, not lax.cond: XLA on GPU reads a conditional's predicate back to the
-        # host, and the last pass's discarded Euler costs little beside a forward pass.
+        # its files unchanged). A select, not lax.cond, whose predicate XLA on GPU may copy back to the host on
+        # every pass; the last pass's discarded Euler costs little beside a forward pass.
         def substep(d, index):
             d = _mjx.forward(self.sys, d)
             stepped = _mjx.euler(self.sys, d)
