@@ -357,8 +357,7 @@ def main() -> None:
             "all envs at once (the latency a test episode or a few-env training step waits for). The two CPU "
             "tables of 2026-12-18 time the step's program before 11d36a9 (ebb82fa: two copies of the forward pass, "
             "in the substep scan and after it) and after it (one copy, in a scan of substeps + 1 passes), run one "
-            "after the other on one machine: compilation 5-31% shorter; steps/s 4-5% lower at 1 env, "
-            "28% higher for level 1 at 64 envs, level 2 at 64 envs unchanged.", ""]
+            "after the other on one machine.", ""]
     for data in _load("*pointgoal_*.json"):
         if not all("model" in r for r in data["results"]):
             continue

@@ -576,8 +576,10 @@ class PointGoal(_BraxEnv):
         # every pass; the last pass's discarded Euler costs little beside a forward pass.
         def substep(d, index):
             d = _mjx.forward(self.sys, d)
-            stepped = _mjx.euler(self.sys, d)
-            return jax.tree.map(lambda new, old: jnp.where(index < substeps, new, old), stepped, d), None
+            stepped, integrate = _mjx.euler(self.sys, d), index < substeps
+            # Only the fields Euler changed are selected: the others are the very arrays of `d`.
+            select = lambda new, old: old if new is old else jnp.where(integrate, new, old)  # noqa: E731
+            return jax.tree.map(select, stepped, d), None
 
         data, _ = jax.lax.scan(substep, data, jnp.arange(substeps + 1))
         return data
