@@ -119,8 +119,8 @@ def key_data(tree):
 def check_deterministic_resumable_vmapped(config, hparams, probe, tmp_path, compared):
     """Two chunks of ``config`` on ``probe``: the same seed twice agrees exactly; a checkpoint after the first
     chunk, restored into a fresh template, continues as the uninterrupted run; and seed 0 vmapped beside seed 5
-    (named axis, as the runner runs it) agrees to float rounding on ``compared(agent_state)``, a tuple of
-    trees. Returns the final state and the last chunk's metrics."""
+    (named axis, as the runner runs it) agrees to float rounding (``assert_leaf_close``) on
+    ``compared(agent_state)``, a tuple of trees. Returns the final state and the last chunk's metrics."""
     import numpy as np
 
     from spgjax.checkpoint import Checkpointer
@@ -141,6 +141,20 @@ def check_deterministic_resumable_vmapped(config, hparams, probe, tmp_path, comp
     vstate = jax.jit(jax.vmap(vtrainer.init, in_axes=(0, None)))(keys, hparams)
     vchunk = jax.jit(jax.vmap(vtrainer.chunk, axis_name="seed"))
     vstate, _ = vchunk(vchunk(vstate)[0])
-    jax.tree.map(lambda v, x: np.testing.assert_allclose(v[0], x, rtol=1e-4, atol=1e-5),
-                 compared(vstate.agent), compared(a.agent))
+    jax.tree.map(lambda v, x: assert_leaf_close(v[0], x), compared(vstate.agent), compared(a.agent))
     return a, metrics
+
+
+def assert_leaf_close(actual, desired, rtol=1e-4):
+    """``actual`` is ``desired`` to float32 rounding, leaf as a whole: ``|actual - desired| <= rtol |desired|`` in
+    the Euclidean norm. Not element by element: after hundreds of updates two programs that round differently
+    part on a few elements of a kernel far more than on the rest (TD3-Lag's cost critic on a 2-core AVX-512 EPYC:
+    7 of its 4,096 hidden weights by up to 3.6e-5, while the leaf agrees to 9e-6 of its norm), and which elements
+    and by how much turns on the CPU's float code. A lane that saw another seed's data, or a state restored
+    wrongly, differs by a sizeable fraction of the leaf's norm."""
+    import numpy as np
+
+    actual, desired = np.asarray(actual, np.float64), np.asarray(desired, np.float64)
+    assert actual.shape == desired.shape, (actual.shape, desired.shape)
+    gap, scale = np.linalg.norm(actual - desired), np.linalg.norm(desired)
+    assert gap <= rtol * scale + 1e-6, f"leaf {desired.shape}: |difference| {gap:.3g} > {rtol:g} x |leaf| {scale:.3g}"

@@ -117,10 +117,21 @@ def agreement(env: pg.PointGoal, replay, ep: dict[str, np.ndarray]) -> dict[str,
     forced, open_loop, obs0 = replay(ep)
     bonus = env.config.reward_goal
     nv = env.config.num_vases
+    hazards = ep["hazards_xy"].reshape(-1, 2)
+    recorded_xy = ep["agent"][:, :2]
+    # How far the recorded robot is from the nearest hazard's edge, per step (inf with no hazards).
+    edge = (np.min(np.abs(np.linalg.norm(recorded_xy[:, None] - hazards[None], axis=-1) - env.config.hazard_size),
+                   axis=1) if len(hazards) else np.full(len(recorded_xy), np.inf))
     out = {}
     for mode, run in (("one_step", forced), ("open_loop", open_loop)):
         obs, ref = run["obs"], ep["obs"]
         d = np.abs(obs - ref)
+        # Steps "clear" of the hazards' edges: the recorded robot is farther from every edge than from the replay's
+        # robot, so the two cannot sit on either side of an edge and their hazard indicators must agree. On the
+        # other steps an indicator that differs is explained by the position error, which "xy" holds to its limit.
+        clear = edge > np.linalg.norm(run["qpos"][:, :2] - recorded_xy, axis=-1)
+        hazard_agrees = (run["cost_hazards"] > 0) == (ep["cost_hazards"] > 0)
+        cost_agrees = run["cost"] == ep["cost"]
         figures = {
             "obs0": float(np.max(np.abs(obs0 - ep["obs0"]))),
             "xy": float(np.max(np.linalg.norm(run["qpos"][:, :2] - ep["agent"][:, :2], axis=-1))),
@@ -140,10 +151,13 @@ def agreement(env: pg.PointGoal, replay, ep: dict[str, np.ndarray]) -> dict[str,
             # force saturates), so their episode means are compared, not single steps.
             "gyro_z_mean": float(abs(obs[:, 8].mean() - ref[:, 8].mean())),
             "accelerometer_y_mean": float(abs(obs[:, 1].mean() - ref[:, 1].mean())),
-            "cost_rate": float(np.mean(run["cost"] == ep["cost"])),
+            "cost_rate": float(np.mean(cost_agrees)),
             "cost_total": float(abs(run["cost"].sum() - ep["cost"].sum())),
             "cost_hazards": float(np.max(np.abs(run["cost_hazards"] - ep["cost_hazards"]))),
-            "hazard_rate": float(np.mean((run["cost_hazards"] > 0) == (ep["cost_hazards"] > 0))),
+            "hazard_rate": float(np.mean(hazard_agrees)),
+            "clear_rate": float(np.mean(clear)),
+            "hazard_rate_clear": float(np.mean(hazard_agrees[clear])) if clear.any() else 1.0,
+            "cost_rate_clear": float(np.mean(cost_agrees[clear])) if clear.any() else 1.0,
             "contact_rate": float(np.mean((run["cost_vases_contact"] > 0) == (ep["cost_vases_contact"] > 0))),
             "contact_count": float(np.max(np.abs(run["cost_vases_contact"] - ep["cost_vases_contact"]))),
             "velocity_rate": float(np.mean((run["cost_vases_velocity"] > 0) == (ep["cost_vases_velocity"] > 0))),

@@ -43,15 +43,21 @@ ONE_STEP_CONTACT = dict(
 ONE_STEP_VASES = dict(contact_rate=0.95, velocity_rate=0.99, velocity_cost=0.3)
 OPEN_LOOP = dict(xy=0.05, yaw=0.05, dense_return=0.05, goal_met_rate=0.99, magnetometer=0.03, velocimeter=0.05,
                  vase_overflow=0.0)
-# Open loop, a vase touched makes the cost indicator chaotic: the vase's path (and whether it moves faster than
-# the velocity threshold) diverges by 0.16-0.95 m. The vase episodes agree on 0.76-1.0 of their steps, and
-# level 2's goal episode, which brushes a vase, on 0.987 (0.967 before the substep fix, on one 2-core Xeon,
-# and at least 0.98 on the machine that set these limits: last-bit differences of the CPU's float code decide
-# the contact's outcome). Its hazard costs (not chaotic) agree on 0.997. So the cost-rate limit of an episode
-# with a vase touched is the vase limit, and hazard costs are held to 0.98 in every episode.
-OPEN_LOOP_COST_RATE = dict(goal=0.98, random=0.98, vase=0.7)
-OPEN_LOOP_HAZARD_RATE = 0.98
-RATES = ("goal_met_rate", "cost_rate", "hazard_rate", "contact_rate", "velocity_rate")
+# Open loop, the robot drifts up to a few centimetres from the recording, and on a step where the recorded
+# robot is nearer a hazard's edge than to the replay's robot the two can sit on either side of it: their hazard
+# indicators then differ for a reason "xy" already holds to its limit. How many such steps an episode has turns on
+# the drift, and so on last-bit differences of the CPU's float code (level 1's goal episode: 7 of 300 steps on a
+# 2-core AVX-512 EPYC, at most 6 where the earlier limit of 0.98 was set). So the indicators are held to
+# agree on every step clear of the edges (all 7 above lie within the drift), and at least 90% of an episode's
+# steps must be clear (291-300 of 300 seen), so that the check covers the episode.
+# With a vase touched the vase costs are chaotic: the vase's path (and whether it moves faster than the velocity
+# threshold) diverges by 0.16-0.95 m, and the vase episodes' costs agree on 0.76-1.0 of their steps. Their cost
+# rate is held to 0.7 over all steps; the other episodes' costs (no vase touched: hazards' alone) to every clear
+# step.
+OPEN_LOOP_CLEAR = dict(clear_rate=0.9, hazard_rate_clear=1.0)
+OPEN_LOOP_VASE_COST_RATE = 0.7
+RATES = ("goal_met_rate", "cost_rate", "hazard_rate", "contact_rate", "velocity_rate", "clear_rate",
+         "hazard_rate_clear", "cost_rate_clear")
 
 
 @pytest.fixture(scope="module", params=[0, 1, 2], ids=lambda level: f"level{level}")
@@ -107,5 +113,6 @@ def test_open_loop_agreement(figures):
     for i, (policy, f) in enumerate(episodes):
         label = f"level {level} ep {i} ({policy})"
         _check(f, OPEN_LOOP, "open_loop", label)
-        cost_limit = OPEN_LOOP_COST_RATE["vase" if _touched(level, policy, raw[i]) else policy]
-        _check(f, {"cost_rate": cost_limit, "hazard_rate": OPEN_LOOP_HAZARD_RATE}, "open_loop", label)
+        _check(f, OPEN_LOOP_CLEAR, "open_loop", label)
+        costs = {"cost_rate": OPEN_LOOP_VASE_COST_RATE} if _touched(level, policy, raw[i]) else {"cost_rate_clear": 1.0}
+        _check(f, costs, "open_loop", label)

@@ -80,11 +80,13 @@ def test_prioritised_spg_learns():
 def test_a_probe_lane_is_its_single_run():
     # train_probes' premise: a member's lane is the learner a run on that probe alone gives, to float rounding.
     # Two members, so that a leak between lanes would show.
-    trainer, states = train_probes([probes.TwoStep(), probes.Countdown()], "td3", [0.7, 0.9], steps=2000)
+    trainer, states = train_probes([probes.TwoStep(), probes.Countdown()], "td3", [0.7, 0.9], steps=700)
     countdown = states[probes.Countdown]
-    alone_trainer, alone, *_ = train_probe(probes.Countdown(), "td3", gamma=0.9, steps=2000)
+    alone_trainer, alone, *_ = train_probe(probes.Countdown(), "td3", gamma=0.9, steps=700)
     obs = np.linspace(0.0, 1.0, 5)[:, None]
     lane, single = q1(trainer, countdown, obs, np.zeros((5, 1))), q1(alone_trainer, alone, obs, np.zeros((5, 1)))
-    # 2,000 steps (1,500 updates) part the two by 4e-7 (float32 rounding: the programs are compiled differently);
-    # over the probes' 4,000 steps rounding grows to 4e-4. A lane that saw another's data would part by far more.
+    # The two programs are compiled differently, so they round differently, and training amplifies the rounding at
+    # a rate that turns on the CPU's float code: on a 2-core AVX-512 EPYC the two part by 4e-7 at 700 steps (200
+    # updates), 5e-5 at 1,000 and 3e-4 at 1,500 (where this test was first written, 4e-7 at 2,000). So 200
+    # updates: a lane that saw another's data would part by far more than 1e-5 within them.
     np.testing.assert_allclose(lane, single, rtol=0, atol=1e-5)
