@@ -88,5 +88,6 @@ def test_a_probe_lane_is_its_single_run():
     # The two programs are compiled differently, so they round differently, and training amplifies the rounding at
     # a rate that turns on the CPU's float code: on a 2-core AVX-512 EPYC the two part by 4e-7 at 700 steps (200
     # updates), 5e-5 at 1,000 and 3e-4 at 1,500 (where this test was first written, 4e-7 at 2,000). So 200
-    # updates: a lane that saw another's data would part by far more than 1e-5 within them.
+    # updates, which still tell a wrong lane apart: at 700 steps a Countdown run with TwoStep's gamma 0.7 parts
+    # from this one by 0.39, and one stopped at 500 steps by 0.11.
     np.testing.assert_allclose(lane, single, rtol=0, atol=1e-5)
