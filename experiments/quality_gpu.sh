@@ -4,6 +4,8 @@
 # less than one after another). Every process stops at the time limit; the small files of every run folder
 # (metrics.csv, summary.json, config.json, timing.json) are then copied to OUT/quality with the report; the
 # checkpoints stay behind (they hold the replay buffers, too large to come back).
+# That is a log per program and four files per run folder: a device call that brings back only a few files from $OUT
+# should give this script a folder outside $OUT and archive it there (tar czf $OUT/q.tar.gz -C /tmp qout).
 # Usage: bash experiments/quality_gpu.sh OUT SECONDS STEPS "ENVS" ["PROGRAMS"] [suite.py --set pairs...]
 # With ENVS1=1 in the environment, TD3 and SPG on halfcheetah also run at 1 env per seed (OUT/envs1): the check
 # that 16 envs per seed at replay ratio 1 does not change the learning problem.
