@@ -4,6 +4,8 @@
 # Safe-SPG chain per gamma_c once stage 0 is finished. Every process stops at the time limit, and the small files
 # of every stage folder (metrics.csv, summary.json, config.json, timing.json) are then copied to OUT with
 # the chain's report; the checkpoints stay behind (they hold the replay buffers, too large to come back).
+# It writes many files (logs and every run's small files): a device call that brings back only a few files from $OUT
+# should give it a folder outside $OUT and archive that into $OUT (tar czf $OUT/out.tar.gz -C /tmp out).
 # Usage: bash experiments/bounded_transfer_gpu.sh OUT SECONDS S0 S1 S2 [bounded_transfer.py args...]
 # WORK (default /tmp/btl-chain) is where the stages run: two chains side by side in one call need two.
 set -u

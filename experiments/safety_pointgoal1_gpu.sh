@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Groups of experiments/safety_pointgoal1.py in one device call, as processes sharing one GPU, each stopping
 # after the last chunk that leaves time for its final evaluation.
+# It writes many files (logs and every run's small files): a device call that brings back only a few files from $OUT
+# should give it a folder outside $OUT and archive that into $OUT (tar czf $OUT/out.tar.gz -C /tmp out).
 # Usage: bash experiments/safety_pointgoal1_gpu.sh OUT_DIR [SECONDS] [GROUPS] [extra args...]
 # GROUPS: a quoted list, default "lag sl ddpg" (issue 17's comparison); "ablation" is the nine Safe-SPG groups.
 # The groups are latency-bound at 80 envs x 9 members (one PointGoal1 step is several ms on a GPU whatever the
