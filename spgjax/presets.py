@@ -46,6 +46,20 @@ PRESETS: dict[str, dict[str, Any]] = {
     # 1 -> 0.01 over the course of training (standard deviation 1 -> 0.1), beside the DDPG defaults (Table
     # 7.2's networks, Adam 1e-4, batch 64). The plain --algo ddpg keeps the field's constant 0.1.
     "alg3-ddpg": dict(algo="ddpg", expl_noise=1.0, expl_noise_end=0.1, steps=1_000_000),
+    # Not a thesis table: TD3 as the TD3 paper ran it (Fujimoto, van Hoof and Meger 2018, "Addressing Function
+    # Approximation Error in Actor-Critic Methods", ICML; main.py and TD3.py of the first commit of its
+    # repository, sfujim/TD3, February 2018), the settings behind its published learning curves: 400-300 actor
+    # and twin critics with state and action joined at the critics' input, Adam at its default 1e-3 for both,
+    # batch 100, tau 0.005, gamma 0.99, exploration N(0, 0.1), target smoothing N(0, 0.2) clipped at 0.5, delay
+    # 2, 10,000 uniform-random steps, a 1M-transition buffer, 1M steps, an evaluation every 5,000. spgjax's
+    # --algo td3 keeps the repository's later defaults (256-256, 3e-4, batch 256). Two departures from that code:
+    # it trained at the end of each episode, one update per step the episode took, where spgjax updates after
+    # every env step (the same replay ratio); and its target noise was one draw per transition broadcast over
+    # the action's dimensions, where spgjax (as the paper's eq. 15 and the later code) draws it per dimension.
+    "td3-paper": dict(algo="td3", steps=1_000_000, actor_hidden=(400, 300), critic_hidden=(400, 300),
+                      critic_action_layer=0, actor_lr=1e-3, critic_lr=1e-3, batch_size=100, tau=0.005, gamma=0.99,
+                      expl_noise=0.1, target_noise=0.2, target_noise_clip=0.5, policy_delay=2,
+                      warmup_steps=10_000, buffer_size=1_000_000, eval_every=5_000),
     # Bounded Transfer Learning (thesis 5.4.2.2, 7.4.2), the stages experiments/bounded_transfer.py chains; each
     # later stage starts from the previous one's final checkpoint (--init-from, which the chain sets).
     # Stage 0: level 0 (no hazards) with DDPG, actor lr 1e-2, 500k steps (its target: test return 25). Level 0

@@ -70,6 +70,20 @@ def test_presets_carry_the_thesis_run_lengths():
     assert steps["table7.5-per-spg"] == steps["table7.6-spg-td3"] == steps["table7.6-spgr-td3"] == 8_000_000
 
 
+def test_td3_paper_preset_is_the_papers_settings_not_td3s_defaults():
+    # Fujimoto et al. 2018 (the first commit of sfujim/TD3, its learning curves' code): the settings behind them.
+    config, hp = resolve({}, PRESETS["td3-paper"])
+    assert (config.algo, config.actor_hidden, config.critic_hidden, config.critic_action_layer) == (
+        "td3", (400, 300), (400, 300), 0)
+    assert (config.batch_size, config.warmup_steps, config.num_critics, config.policy_delay) == (100, 10_000, 2, 2)
+    assert (hp.actor_lr, hp.critic_lr, hp.tau, hp.expl_noise, hp.target_noise, hp.target_noise_clip) == (
+        1e-3, 1e-3, 0.005, 0.1, 0.2, 0.5)
+    assert config.target_smoothing and config.steps == 1_000_000 and config.eval_every == 5_000
+    # --algo td3 alone keeps the later defaults the preset departs from.
+    config, hp = resolve({"algo": "td3"})
+    assert (config.actor_hidden, config.batch_size, hp.actor_lr) == ((256, 256), 256, 3e-4)
+
+
 def test_exploration_schedule_default_is_constant_and_alg3_decays():
     _, hp = resolve({"algo": "ddpg", "steps": 20_000})
     assert hp.expl_noise_end == hp.expl_noise == 0.1
