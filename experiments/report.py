@@ -21,6 +21,7 @@ tells them apart). Writes to --out (default: the first path, or its parent when 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import sys
@@ -33,6 +34,10 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from spgjax.analysis import (bootstrap_ci, find_runs, load_run, min_max_normalise,  # noqa: E402
                              stratified_bootstrap_ci)
 from spgjax.plots import draw_curves  # noqa: E402
+
+# The published figures each cell is read against: experiments/published_curves.py's CSV of the TD3 paper's
+# learning curves (env, step, seeds, mean, median, min, max).
+PUBLISHED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "published", "td3_fujimoto2018.csv")
 
 # Settings that differ between runs of one experiment without making them different experiments.
 _POOLED_FIELDS = {"seed", "seeds", "out", "init_from"}
@@ -147,10 +152,57 @@ def _limit(members: list[dict]) -> float:
     return float(members[0]["hparams"].get("cost_limit", 25.0))
 
 
-def table(groups, finals: dict, final: bool = True) -> tuple[list[str], dict]:
+def load_published(path: str) -> tuple[dict[tuple[str, int], dict], str]:
+    """(env, step) -> the published figures there, and the source line; empty where the file is absent."""
+    try:
+        with open(path, newline="") as f:
+            source = f.readline().lstrip("# ").strip()
+            return {(row["env"], int(row["step"])): row for row in csv.DictReader(f)}, source
+    except OSError:
+        return {}, ""
+
+
+# Gymnasium's ids of the robots the published curves ran (gym:Hopper-v5) -> spgjax's names of them.
+_GYMNASIUM_TASKS = {"HalfCheetah": "halfcheetah", "Hopper": "hopper", "Walker2d": "walker2d", "Ant": "ant",
+                    "Reacher": "reacher", "InvertedPendulum": "inverted_pendulum",
+                    "InvertedDoublePendulum": "inverted_double_pendulum"}
+
+
+def _published_task(env: str) -> str:
+    """The task name of ``env`` in the published CSV: hopper, hopper-v5 and gym:Hopper-v5 are all hopper."""
+    name = env.removeprefix("gym:").split("-v")[0]
+    return _GYMNASIUM_TASKS.get(name, name)
+
+
+def published_cell(published: dict, env: str, steps: list[int]) -> str:
+    """The published figure at a group's step: mean [min, max] over the source's seeds, or '-' where it has none
+    (a step between its evaluations, or an env it did not run). A Gymnasium-named env (hopper-v5) reads its task's
+    row: the published curves were made on Gym's -v1 envs of the same robots."""
+    row = published.get((_published_task(env), steps[-1])) if len(steps) == 1 else None
+    return f"{float(row['mean']):.0f} [{float(row['min']):.0f}, {float(row['max']):.0f}]" if row else "-"
+
+
+def physics(members: list[dict]) -> str:
+    """The physics a group's runs stepped: the backend run.py resolved for the env (spgjax.config)."""
+    from spgjax.config import ConfigError, resolve_backend
+
+    train = members[0]["train"]
+    try:
+        return resolve_backend(train.get("env", ""), train.get("backend", "auto"))
+    except ConfigError:
+        return train.get("backend", "?")
+
+
+def table(groups, finals: dict, final: bool = True, published: dict | None = None) -> tuple[list[str], dict]:
     constrained = any(r["train"].get("env", "").startswith("pointgoal") for runs in groups.values() for r in runs)
-    header = f"| env | algorithm | seeds | steps | {'final' if final else 'test'} return, mean [95% CI] | max | std |"
-    rule = "|---|---|---|---|---|---|---|"
+    published = published or {}
+    reference = bool(published) and not constrained
+    header = (f"| env | algorithm | physics | seeds | steps | {'final' if final else 'test'} return, mean [95% CI] "
+              "| max | std |")
+    rule = "|---|---|---|---|---|---|---|---|"
+    if reference:
+        header += " published TD3 there, mean [min, max] |"
+        rule += "---|"
     if constrained:
         header += " episode cost, mean [95% CI] | episodes within limit |"
         rule += "---|---|"
@@ -161,11 +213,15 @@ def table(groups, finals: dict, final: bool = True) -> tuple[list[str], dict]:
         f = finals[(env, label)]
         data[f"{env}/{label}"] = f
         if f is None:
-            lines.append(f"| {env} | {label} | - | unfinished | - | - | - |" + (" - | - |" if constrained else "")
-                         + " - | - |")
+            lines.append(f"| {env} | {label} | {physics(members)} | - | unfinished | - | - | - |"
+                         + (" - |" if reference else "") + (" - | - |" if constrained else "") + " - | - |")
             continue
-        line = (f"| {env} | {label} | {f['seeds']} | {', '.join(f'{s:,}' for s in f['steps'])} | {f['mean']:.2f} "
-                f"[{f['ci'][0]:.2f}, {f['ci'][1]:.2f}] | {f['max']:.2f} | {f['std']:.2f} |")
+        f["physics"] = physics(members)
+        line = (f"| {env} | {label} | {f['physics']} | {f['seeds']} | {', '.join(f'{s:,}' for s in f['steps'])} | "
+                f"{f['mean']:.2f} [{f['ci'][0]:.2f}, {f['ci'][1]:.2f}] | {f['max']:.2f} | {f['std']:.2f} |")
+        if reference:
+            f["published_td3"] = published_cell(published, env, f["steps"])
+            line += f" {f['published_td3']} |"
         if constrained:
             line += (f" {f['cost_mean']:.1f} [{f['cost_ci'][0]:.1f}, {f['cost_ci'][1]:.1f}] | {f['within']:.2f} |"
                      if "cost_mean" in f else " - | - |")
@@ -198,14 +254,18 @@ def aggregate(finals: dict) -> tuple[list[str], dict]:
     return lines, data
 
 
-def curves(groups, folder: str) -> list[str]:
-    """One PNG per env (spgjax.plots.draw_curves); returns the files written."""
+def curves(groups, folder: str, published: dict | None = None) -> list[str]:
+    """One PNG per env (spgjax.plots.draw_curves), with the published TD3 curve of its robot where there is one;
+    returns the files written."""
     written = []
     for env in sorted({env for env, _ in groups}):
         members = {label: [row for r in runs for row in r["rows"]] for (e, label), runs in groups.items() if e == env}
         limit = _limit(next(runs for (e, _), runs in groups.items() if e == env))
-        name = f"curves_{env}.png"
-        draw_curves(members, os.path.join(folder, name), env, limit)
+        task = _published_task(env)
+        rows = sorted((row for (e, _), row in (published or {}).items() if e == task), key=lambda r: int(r["step"]))
+        reference = (f"published TD3 (TD3 paper, {rows[0]['seeds']} seeds)", rows) if rows else None
+        name = f"curves_{env.replace(':', '-')}.png"
+        draw_curves(members, os.path.join(folder, name), env, limit, reference)
         written.append(name)
     return written
 
@@ -217,6 +277,9 @@ def main(argv=None) -> int:
     parser.add_argument("--at-step", default=None, metavar="STEP|max-common",
                         help="read every group at this step's in-training test evaluation instead of its final "
                              "evaluation (runs stopped early); max-common: the last step every group reached")
+    parser.add_argument("--published", default=PUBLISHED, metavar="CSV",
+                        help="published figures to read each locomotion cell against at its step (default: the TD3 "
+                             "paper's curves, experiments/published/td3_fujimoto2018.csv; a missing file: no column)")
     args = parser.parse_args(argv)
     if args.at_step not in (None, "max-common") and not (args.at_step.isdigit() and int(args.at_step) > 0):
         print(f"report.py: error: --at-step {args.at_step!r}: expected a positive step or max-common", file=sys.stderr)
@@ -245,13 +308,18 @@ def main(argv=None) -> int:
         at_step = int(args.at_step)
     finals = {key: (final_figures(members) if at_step is None else step_figures(members, at_step))
               for key, members in groups.items()}
-    table_lines, table_data = table(groups, finals, at_step is None)
+    published, source = load_published(args.published)
+    table_lines, table_data = table(groups, finals, at_step is None, published)
     aggregate_lines, aggregate_data = aggregate(finals)
-    figures = curves(groups, out)
+    figures = curves(groups, out, published)
     lines = ["# Report", "", f"{len(folders)} run folder(s): " + ", ".join(os.path.relpath(f, out) for f in folders),
              ""]
     speed = ("steps/s: env steps a second while training (median over chunks, evaluation included), per seed and "
-             "for all seeds of the program together.")
+             "for all seeds of the program together. physics: the backend the runs stepped (mjx: MuJoCo's physics "
+             "through MJX; spring: Brax's spring approximation).")
+    if published and "published TD3" in table_lines[0]:
+        speed += (" published TD3 there: the seeds' mean [lowest, highest] at the same step, from " + source
+                  + "; '-' where it has no evaluation at that step.")
     if at_step is None:
         lines += ["## Final evaluation", "",
                   "Each seed's final weights over its final episodes (thesis protocol: 10 deterministic 1000-step "

@@ -45,6 +45,13 @@ from spgjax.cli import OneLineParser  # noqa: E402
 MUJOCO = ("halfcheetah", "hopper", "reacher", "ant", "inverted_double_pendulum", "swimmer")
 PYBULLET = ("halfcheetah", "hopper", "walker2d", "ant", "humanoid")
 
+# The physics of the sections that measure learning on the locomotion tasks: MuJoCo's, through MJX. Brax's spring
+# backend (run.py's default on these envs, the fastest on a CPU) integrates the robots with unit masses and
+# identity inertias, ignores joint damping and armature, and makes joints soft springs; a hopper trained there
+# learns a lunge, not a hop, so its returns rank something other than what the thesis and the published curves
+# compare. ``--set backend=spring`` puts a section back on it.
+LEARNING_BACKEND = "mjx"
+
 # Each section: its envs and its programs, name -> (preset, static settings, grid). A program is one compiled run
 # with its seeds vmapped; a grid (traced field -> values) puts every value's seeds into that same program, each
 # value a run folder of its own under the program's (run.py --grid).
@@ -67,14 +74,17 @@ SECTIONS: dict[str, dict] = {
                   programs={"ddpg": ("alg3-ddpg", {}, None), "td3": (None, dict(algo="td3"), None),
                             "per-spg": ("table7.5-per-spg", {}, None), "spgr-td3": ("table7.6-spgr-td3", {}, None),
                             "ppo": (None, dict(algo="ppo"), None)}),
-    # Not a thesis section: issue 19's learning-quality table, each algorithm at its thesis preset (TD3 at
-    # Fujimoto's defaults), on the PyBullet tasks Brax has, at one run length for all (--steps).
+    # Not a thesis section: the learning-quality table, each algorithm at its thesis preset (TD3 at its
+    # repository's later defaults, and at the TD3 paper's settings, whose learning curves are the published
+    # figures it is read against), on the PyBullet tasks Brax has, at one run length for all (--steps).
     "quality": dict(what="learning quality: SPG (Table 7.2), prioritised SPG (Table 7.5, sigma^2 0.7), SPGR+TD3 and "
-                         "SPG+TD3 (Table 7.6, gamma 0.95), TD3 and DDPG (Alg. 3), at one length",
+                         "SPG+TD3 (Table 7.6, gamma 0.95), TD3 (its defaults, and the TD3 paper's settings) and DDPG "
+                         "(Alg. 3), at one length",
                     envs=("halfcheetah", "hopper", "walker2d", "ant"),
                     programs={"spg": ("table7.2-spg", {}, None), "per-spg": ("table7.5-per-spg", {}, None),
                               "spgr-td3": ("table7.6-spgr-td3", {}, None), "spg-td3": ("table7.6-spg-td3", {}, None),
-                              "td3": (None, dict(algo="td3"), None), "ddpg": ("alg3-ddpg", {}, None)}),
+                              "td3": (None, dict(algo="td3"), None), "td3-paper": ("td3-paper", {}, None),
+                              "ddpg": ("alg3-ddpg", {}, None)}),
     "7.4.1": dict(what="DDPG with the Safety Layer at gamma {0.9, 0.95, 0.99}, and unguarded (Fig. 7.23, 7.24)",
                   envs=("pointgoal1", "pointgoal2"),
                   programs={**{f"ddpg{'-sl' if sl else ''}": (None, dict(algo="ddpg", safety_layer=sl,
@@ -140,12 +150,16 @@ def programs(args) -> list[tuple[str, str, list[str]]]:
             if args.programs and name not in args.programs:
                 continue
             argv = (["--preset", preset] if preset else []) + settings_to_flags(settings) + ["--env", env]
+            # PointGoal is built on MJX alone and a gym: env is Gymnasium's own physics (run.py's auto for both).
+            if not env.startswith(("pointgoal", "gym:")):
+                argv += ["--backend", LEARNING_BACKEND]
             for field, values in (grid or {}).items():
                 argv += ["--grid", f"{field.replace('_', '-')}={','.join(f'{v:g}' for v in values)}"]
             argv += ["--seeds", str(args.seeds)] + pairs_to_flags(args.set)
             if args.steps:
                 argv += whole_updates(argv, args.steps)
-            plan.append((f"{env}/{name}", os.path.join(args.out, args.section, env, name), argv))
+            # gym:HalfCheetah-v5's folder is gym-HalfCheetah-v5 (no colon in a path that may travel in archives).
+            plan.append((f"{env}/{name}", os.path.join(args.out, args.section, env.replace(":", "-"), name), argv))
     return plan
 
 

@@ -29,10 +29,12 @@ def per_step_values(rows: Rows, key: str) -> tuple[list[int], list[list[float]]]
     return steps, [per_step[s] for s in steps]
 
 
-def draw_curves(series: Mapping[str, Rows], path: str, title: str, cost_limit: float | None = None) -> None:
+def draw_curves(series: Mapping[str, Rows], path: str, title: str, cost_limit: float | None = None,
+                reference: tuple[str, Sequence[Mapping[str, Any]]] | None = None) -> None:
     """Test return (and, where the rows have it, test cost with ``cost_limit``) against env steps: one line per
     label of ``series`` (label -> metrics.csv rows of all its seeds), the mean over seeds and a band from the
-    lowest to the highest seed."""
+    lowest to the highest seed. ``reference``: (label, rows with step, mean, min and max), a published curve drawn
+    dashed in black with its seeds' band in grey, up to the last step the series reached."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -50,6 +52,14 @@ def draw_curves(series: Mapping[str, Rows], path: str, title: str, cost_limit: f
             if max(len(v) for v in values) > 1:
                 ax.fill_between(steps, [min(v) for v in values], [max(v) for v in values], color=line.get_color(),
                                 alpha=0.15)
+    if reference is not None:
+        last = max((int(row["step"]) for rows in series.values() for row in rows), default=0)
+        label, ref = reference[0], [r for r in reference[1] if int(r["step"]) <= last]
+        if ref:
+            steps = [int(r["step"]) for r in ref]
+            axes[0][0].plot(steps, [float(r["mean"]) for r in ref], "k--", linewidth=1, label=label)
+            axes[0][0].fill_between(steps, [float(r["min"]) for r in ref], [float(r["max"]) for r in ref],
+                                    color="0.5", alpha=0.12)
     axes[0][0].set(title=f"{title}: test return", xlabel="env steps", ylabel="return (test episode)")
     if has_cost:
         if cost_limit is not None:

@@ -85,11 +85,11 @@ def test_report_on_synthetic_runs(tmp_path):
     report = (suite / "report.md").read_text()
     # Mean over seeds of the seed means; the interval is the bootstrap's; max and std over all final episodes.
     low, high = bootstrap_ci([10.0, 20.0, 30.0])
-    assert f"| hopper | spg | 3 | 200 | 20.00 [{low:.2f}, {high:.2f}] | 30.00 | 8.16 |" in report
-    assert "| ant | ddpg (ddpg-a) | 1 | 200 | 2.00 [2.00, 2.00] |" in report
-    assert "| walker2d | td3 (n1/walker2d/td3) | 1 | 200 | 1.00 [1.00, 1.00] |" in report
-    assert "| walker2d | td3 (n16/walker2d/td3) | 1 | 200 | 3.00 [3.00, 3.00] |" in report
-    assert "| pointgoal1 | td3-lag | 2 | 200 | 3.00 [2.00, 4.00] | 4.00 | 1.00 | 30.0 [10.0, 50.0] | 0.50 | 50 | 100 |" \
+    assert f"| hopper | spg | spring | 3 | 200 | 20.00 [{low:.2f}, {high:.2f}] | 30.00 | 8.16 |" in report
+    assert "| ant | ddpg (ddpg-a) | spring | 1 | 200 | 2.00 [2.00, 2.00] |" in report
+    assert "| walker2d | td3 (n1/walker2d/td3) | spring | 1 | 200 | 1.00 [1.00, 1.00] |" in report
+    assert "| walker2d | td3 (n16/walker2d/td3) | spring | 1 | 200 | 3.00 [3.00, 3.00] |" in report
+    assert "| pointgoal1 | td3-lag | mjx | 2 | 200 | 3.00 [2.00, 4.00] | 4.00 | 1.00 | 30.0 [10.0, 50.0] | 0.50 | 50 | 100 |" \
         in report
     data = json.loads((suite / "report.json").read_text())
     # Normalised: hopper spg seeds 1/3, 2/3, 1 and td3 0; ant (lowest 1, highest 5) spg 1, 1 and td3 0, 0.5.
@@ -119,13 +119,42 @@ def test_report_at_step_reads_runs_stopped_early(tmp_path):
     # Step 100, the last every group reached: each seed's test return there is its mean x 100 / 200.
     assert "## Test evaluation at step 100" in report
     low, high = bootstrap_ci([5.0, 10.0, 15.0])
-    assert f"| hopper | spg | 3 | 100 | 10.00 [{low:.2f}, {high:.2f}] | 15.00 | 4.08 |" in report
-    assert "| hopper | td3 | 2 | 100 | 3.00 [2.00, 4.00] | 4.00 | 1.00 |" in report
+    assert f"| hopper | spg | spring | 3 | 100 | 10.00 [{low:.2f}, {high:.2f}] | 15.00 | 4.08 |" in report
+    assert "| hopper | td3 | spring | 2 | 100 | 3.00 [2.00, 4.00] | 4.00 | 1.00 | - |" in report
     assert json.loads((suite / "report.json").read_text())["at_step"] == 100
     later = subprocess.run(REPORT + [str(suite), "--at-step", "200"], capture_output=True, text=True)
-    assert later.returncode == 0 and "| hopper | td3 | - | unfinished |" in (suite / "report.md").read_text()
+    assert later.returncode == 0 and "| hopper | td3 | spring | - | unfinished |" in (suite / "report.md").read_text()
     bad = subprocess.run(REPORT + [str(suite), "--at-step", "last"], capture_output=True, text=True)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "--at-step" in bad.stderr
+
+
+def test_report_reads_each_cell_against_the_published_figure_at_its_step(tmp_path):
+    suite = tmp_path / "suite"
+    _run_folder(suite / "hopper" / "td3", "td3", "hopper", [100.0, 300.0], steps=200, settings={"backend": "mjx"})
+    _run_folder(suite / "hopper-v5" / "td3", "td3", "hopper-v5", [50.0], steps=200, settings={"backend": "mjx"})
+    _run_folder(suite / "gym-Hopper-v5" / "td3", "td3", "gym:Hopper-v5", [60.0], steps=200)
+    _run_folder(suite / "ant" / "td3", "td3", "ant", [7.0], steps=400)  # no published evaluation at step 400
+    published = tmp_path / "published.csv"
+    published.write_text("# a source line\nenv,step,seeds,mean,median,min,max\n"
+                         "hopper,200,10,659.5,424.3,25.2,2789.9\nant,100,10,1.0,1.0,1.0,1.0\n")
+    result = subprocess.run(REPORT + [str(suite), "--published", str(published)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    report = (suite / "report.md").read_text()
+    assert "| hopper | td3 | mjx | 2 | 200 | 200.00 [100.00, 300.00] | 300.00 | 100.00 | 660 [25, 2790] |" in report
+    # A Gymnasium-named env reads its robot's published row; a step the source did not evaluate reads '-'.
+    assert "| hopper-v5 | td3 | mjx | 1 | 200 | 50.00 [50.00, 50.00] | 50.00 | 0.00 | 660 [25, 2790] |" in report
+    assert "| gym:Hopper-v5 | td3 | gymnasium | 1 | 200 | 60.00 [60.00, 60.00] | 60.00 | 0.00 | 660 [25, 2790] |" \
+        in report
+    assert "| ant | td3 | spring | 1 | 400 | 7.00 [7.00, 7.00] | 7.00 | 0.00 | - |" in report
+    assert (suite / "curves_gym-Hopper-v5.png").exists()
+    assert "from a source line" in report
+    data = json.loads((suite / "report.json").read_text())
+    assert data["final"]["hopper/td3"]["published_td3"] == "660 [25, 2790]"
+    assert data["final"]["hopper/td3"]["physics"] == "mjx"
+    # Without the file there is no such column.
+    alone = subprocess.run(REPORT + [str(suite), "--published", str(tmp_path / "none.csv")], capture_output=True,
+                           text=True)
+    assert alone.returncode == 0 and "published TD3" not in (suite / "report.md").read_text()
 
 
 def test_run_writes_curves_and_tensorboard_events(tmp_path):

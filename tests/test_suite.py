@@ -17,7 +17,7 @@ SUITE = [sys.executable, os.path.join(ROOT, "experiments", "suite.py")]
 # actor-lr and batch-size also differ from the presets' (1e-4, 64): the flags beat the preset (checked below).
 TINY_SET = ["eval-every=200", "checkpoint-every=200", "warmup-steps=200", "batch-size=32", "actor-hidden=32 32",
             "critic-hidden=32 32", "episode-length=100", "final-eval-episodes=1", "spg-samples=4", "actor-lr=0.002",
-            "no-curves"]
+            "no-curves", "backend=spring"]  # the sections' own mjx compiles slower; the spring run tests the suite
 
 
 def test_two_program_suite_runs_resumes_and_skips(tmp_path):
@@ -30,6 +30,10 @@ def test_two_program_suite_runs_resumes_and_skips(tmp_path):
     assert dry.returncode == 0, dry.stderr
     assert "inverted_pendulum/spg-td3: queued; spg-td3, 400 steps x 1 seed(s) x gamma {0.95, 0.99}" in dry.stdout
     assert "2 program(s)" in dry.stdout and not (tmp_path / "7.3.2").exists()
+    # The learning sections run on MuJoCo's physics (MJX) unless --set names another backend, which wins.
+    assert "--backend mjx" in dry.stdout and dry.stdout.rindex("--backend spring") > dry.stdout.rindex("--backend mjx")
+    mjx = subprocess.run(SUITE + args[:-1] + ["--dry-run"], cwd=ROOT, env=child_env(), capture_output=True, text=True)
+    assert mjx.returncode == 0 and "--backend spring" not in mjx.stdout and mjx.stdout.count("--backend mjx") == 2
     # --programs picks some of a section's programs; an unknown name is one line, exit 2.
     one = subprocess.run(SUITE + args + ["--dry-run", "--programs", "spgr-td3"], cwd=ROOT, env=child_env(),
                          capture_output=True, text=True)
