@@ -38,6 +38,14 @@ COST_SIGNALS: tuple[str, ...] = ("indicator", "mean") + POINTGOAL_CONSTRAINTS
 # brax implements swimmer (fluid drag) on the generalized pipeline only.
 ONLY_GENERALIZED: tuple[str, ...] = ("swimmer",)
 BACKENDS: tuple[str, ...] = ("auto", "spring", "positional", "generalized", "mjx")
+# --env gym:<id>: one of Gymnasium's own MuJoCo envs (HalfCheetah-v5, Hopper-v5, ...), stepped on the host by CPU
+# MuJoCo inside the compiled loop (spgjax/envs/gymnasium_host.py); its physics is Gymnasium's, whatever --backend.
+GYMNASIUM_PREFIX = "gym:"
+
+
+def is_gymnasium_env(env: str) -> bool:
+    """``gym:<Gymnasium id>``: an env of Gymnasium's, stepped on the host (a non-empty id after the prefix)."""
+    return env.startswith(GYMNASIUM_PREFIX) and len(env) > len(GYMNASIUM_PREFIX)
 SEARCH_MODES: tuple[str, ...] = ("sequential", "parallel", "chunked")
 COST_TESTS: tuple[str, ...] = ("relative", "threshold", "literal")  # Safe-SPG's readings of eq. 5.11
 SAFE_OBJECTIVES: tuple[str, ...] = ("dpg", "spg", "spgr")
@@ -52,6 +60,11 @@ def resolve_backend(env: str, backend: str) -> str:
     or generalized where brax has only that (swimmer), or mjx for PointGoal (built on MJX only)."""
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    if is_gymnasium_env(env):
+        if backend != "auto":
+            raise ConfigError(f"{env} is Gymnasium's own env on CPU MuJoCo, not a brax backend's; drop --backend "
+                              f"{backend} (valid: auto)")
+        return "gymnasium"
     if env in POINTGOAL_ENVS:
         if backend not in ("auto", "mjx"):
             raise ConfigError(f"{env} runs on the mjx backend only, not {backend!r}; valid: auto, mjx")
@@ -307,8 +320,9 @@ class TrainConfig:
         """Raise ConfigError (one line) for a setting that cannot be run; return self otherwise."""
         if self.algo not in ALGOS:
             raise ConfigError(f"unknown --algo {self.algo!r}; valid: {', '.join(ALGOS)}")
-        if self.env not in ENVS:
-            raise ConfigError(f"unknown --env {self.env!r}; valid: {', '.join(ENVS)}")
+        if self.env not in ENVS and not is_gymnasium_env(self.env):
+            raise ConfigError(f"unknown --env {self.env!r}; valid: {', '.join(ENVS)}, or {GYMNASIUM_PREFIX}<id> for "
+                              "one of Gymnasium's MuJoCo envs (gym:HalfCheetah-v5)")
         if self.backend not in BACKENDS:
             raise ConfigError(f"unknown --backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
         resolve_backend(self.env, self.backend)

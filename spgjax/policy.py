@@ -172,13 +172,13 @@ def rebuild(file: PolicyFile, env: str | None = None) -> Rebuilt:
     import jax
     import jax.numpy as jnp
 
-    from spgjax.config import ENVS, resolve
+    from spgjax.config import ENVS, is_gymnasium_env, resolve
     from spgjax.trees import get_path, set_path
 
     config, hparams = file.config, file.hparams
     if env is not None and env != config.env:
-        if env not in ENVS:
-            raise PolicyError(f"unknown env {env!r}; valid: {', '.join(ENVS)}")
+        if env not in ENVS and not is_gymnasium_env(env):
+            raise PolicyError(f"unknown env {env!r}; valid: {', '.join(ENVS)}, or gym:<id>")
         fields = {**dataclasses.asdict(config), **dataclasses.asdict(hparams), "env": env}
         try:
             config, hparams = resolve(fields)

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from spgjax._quiet import silenced as _silenced
-from spgjax.config import ENVS, POINTGOAL_ENVS, ConfigError, resolve_backend
+from spgjax.config import ENVS, GYMNASIUM_PREFIX, POINTGOAL_ENVS, ConfigError, is_gymnasium_env, resolve_backend
 from spgjax.ops import any_across
 
 
@@ -189,8 +189,31 @@ class VecEnv:
         return new_state, result
 
 
+def _gymnasium_env(env_id: str, **kwargs):
+    """Gymnasium's MuJoCo env ``env_id`` behind brax's interface (spgjax/envs/gymnasium_host.py), or ConfigError."""
+    if kwargs:
+        raise ConfigError(f"gym:{env_id} takes no env options, got {', '.join(sorted(kwargs))}")
+    try:
+        import gymnasium  # noqa: F401
+        import mujoco  # noqa: F401
+    except ImportError:
+        raise ConfigError(f"gym:{env_id} needs Gymnasium with MuJoCo; pip install -e '.[gym]'") from None
+    from spgjax.envs.gymnasium_host import GymnasiumEnv
+
+    try:
+        return GymnasiumEnv(env_id)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    except Exception as err:  # noqa: BLE001 - gymnasium.make's own errors (an unknown id, a missing dependency)
+        raise ConfigError(f"gym:{env_id}: Gymnasium could not make it ({type(err).__name__}: "
+                          f"{str(err).splitlines()[0] if str(err) else ''})") from None
+
+
 def make_env(name: str, backend: str = "auto", episode_length: int = 1000, **kwargs) -> VecEnv:
     """The brax env ``name`` on ``backend``, wrapped for vectorised stepping with a time limit."""
+    if is_gymnasium_env(name):
+        resolve_backend(name, backend)
+        return VecEnv(_gymnasium_env(name[len(GYMNASIUM_PREFIX):], **kwargs), episode_length)
     if name not in ENVS:
         raise ConfigError(f"unknown env {name!r}; valid: {', '.join(ENVS)}")
     backend = resolve_backend(name, backend)
