@@ -156,9 +156,9 @@ class TrainConfig:
     algo: str = "spg"
     """Algorithm (spgjax/registry.py holds each one's defaults and agent)."""
     env: str = "halfcheetah"
-    """Environment: a brax env (halfcheetah, hopper, ...) or a constrained PointGoal task (pointgoal0, pointgoal1, pointgoal2; these log test_cost)."""
+    """Environment: a brax env (halfcheetah, hopper, ...), a constrained PointGoal task (pointgoal0, pointgoal1, pointgoal2; these log test_cost), or gym:ID, one of Gymnasium's own MuJoCo envs stepped by CPU MuJoCo on the host (gym:HalfCheetah-v5; needs the gym extra)."""
     backend: str = "auto"
-    """Brax physics backend: auto (spring, the fastest measured, or generalized where brax has only that: swimmer; mjx for pointgoal*), spring, positional, generalized, mjx."""
+    """Brax physics backend: auto (spring, the fastest on a CPU but an approximation; generalized where brax has only that: swimmer; mjx for pointgoal*), spring, positional, generalized, mjx (MuJoCo's physics through MJX, what the learning benchmarks use)."""
     pointgoal_full_obs: bool = False
     """PointGoal: emit the hazards and vases lidars even where the level has none, as zeros, so that level 0's observation has the 60-value layout of levels 1 and 2 and an actor trained there transfers unchanged (Bounded Transfer Learning's stage 0; levels 1 and 2 already have it)."""
     steps: int = 100_000
