@@ -277,11 +277,11 @@ def main() -> None:
             "Compilation apart; the first chunk (the warm-up) untimed; median of the timed chunks.", ""]
     for data in _load("*throughput*.json"):
         out += [_meta_line(data), "",
-                "| algo | env | seeds | num_envs | replay ratio | batch | networks | steps/s (all seeds) | steps/s per seed "
-                "| compile s | chunk temp MB | device peak MB |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                "| algo | env | physics | seeds | num_envs | replay ratio | batch | networks | steps/s (all seeds) "
+                "| steps/s per seed | compile s | chunk temp MB | device peak MB |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in data["results"]:
-            out.append(f"| {r['algo']} | {r['env']} | {r['seeds']} | {r['num_envs']} | {r['updates_per_step']:g} | "
+            out.append(f"| {r['algo']} | {r['env']} | {r.get('backend', '-')} | {r['seeds']} | {r['num_envs']} | {r['updates_per_step']:g} | "
                        f"{r['batch_size']} | "
                        f"{'-'.join(map(str, r['actor_hidden']))} | {r['steps_per_s_total']:.0f} | "
                        f"{r['steps_per_s_per_seed']:.0f} | {r['compile_s']:.1f} | {_mb(r, 'temp_mb')} | "

@@ -89,9 +89,9 @@ def time_chunks_interleaved(runs: dict, chunks: int) -> dict[str, tuple[float, l
 
 
 def measure(algo: str, env: str, seeds: int, chunks: int, eval_every: int, num_envs: int,
-            updates_per_step: float = 1.0) -> dict:
+            updates_per_step: float = 1.0, backend: str = "auto") -> dict:
     t0 = time.perf_counter()
-    chunk, state, config = make_spgjax(algo, env, seeds, eval_every, num_envs, updates_per_step)
+    chunk, state, config = make_spgjax(algo, env, seeds, eval_every, num_envs, updates_per_step, backend=backend)
     compile_s = time.perf_counter() - t0
     median, times = time_chunks(chunk, state, chunks)
     steps = config.eval_every
@@ -101,13 +101,15 @@ def measure(algo: str, env: str, seeds: int, chunks: int, eval_every: int, num_e
                 steps_per_s_per_seed=steps / median, steps_per_s_total=seeds * steps / median, **memory(chunk))
 
 
-def settings(algos, envs, seeds, num_envs) -> list[tuple[str, str, int, int]]:
-    """The seed sweep at the first num_envs, then the num_envs sweep at the first seed count (not the product)."""
+def settings(algos, envs, seeds, num_envs, backends=("auto",)) -> list[tuple[str, str, int, int, str]]:
+    """Per backend, the seed sweep at the first num_envs, then the num_envs sweep at the first seed count (not the
+    product)."""
     out = []
     for algo in algos:
         for env in envs:
-            out += [(algo, env, s, num_envs[0]) for s in seeds]
-            out += [(algo, env, seeds[0], n) for n in num_envs[1:]]
+            for backend in backends:
+                out += [(algo, env, s, num_envs[0], backend) for s in seeds]
+                out += [(algo, env, seeds[0], n, backend) for n in num_envs[1:]]
     return out
 
 
@@ -121,6 +123,8 @@ def main() -> None:
                         help="envs per seed, swept at the first --seeds")
     parser.add_argument("--updates-per-step", type=float, default=1.0,
                         help="replay ratio (gradient updates per env step), fixed across the num_envs sweep")
+    parser.add_argument("--backends", nargs="+", default=["auto"],
+                        help="Brax physics backends to time each setting on (run.py's --backend values)")
     parser.add_argument("--chunks", type=int, default=2, help="timed chunks per setting (median reported)")
     parser.add_argument("--eval-every", type=int, default=5000,
                         help="env steps per chunk (rounded up to a multiple of num_envs)")
@@ -128,11 +132,12 @@ def main() -> None:
     args = parser.parse_args()
     meta = run_meta()
     results = []
-    for algo, env, seeds, num_envs in settings(args.algos, args.envs, args.seeds, args.num_envs):
-        r = measure(algo, env, seeds, args.chunks, args.eval_every, num_envs, args.updates_per_step)
+    for algo, env, seeds, num_envs, backend in settings(args.algos, args.envs, args.seeds, args.num_envs,
+                                                        args.backends):
+        r = measure(algo, env, seeds, args.chunks, args.eval_every, num_envs, args.updates_per_step, backend)
         results.append(r)
         write_results(args.out, meta, results)
-        print(f"{algo:5s} {env:12s} seeds {seeds:4d} envs {num_envs:5d}: {r['steps_per_s_total']:10.0f} steps/s total, "
+        print(f"{algo:5s} {env:12s} {r['backend']:6s} seeds {seeds:4d} envs {num_envs:5d}: {r['steps_per_s_total']:10.0f} steps/s total, "
               f"{r['steps_per_s_per_seed']:8.0f} per seed (compile {r['compile_s']:.1f}s, "
               f"temp {r.get('temp_mb', float('nan')):.0f} MB)", flush=True)
     print(f"\n{meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['date']}: "

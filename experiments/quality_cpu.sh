@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Issue 44's learning-quality runs on a CPU, in the order they are read, as one command that continues where the
+# last one stopped: each step is an experiments/suite.py call, whose finished programs are skipped and stopped ones
+# resumed from their latest checkpoint. Kill it at any time (SIGTERM: each run checkpoints at the end of its
+# chunk); run it again to go on. Every run is 1 env per seed at replay ratio 1 (the published protocol): on a
+# 2-core CPU the gradient updates, not the env steps, take most of a step's time, so more envs per seed would buy
+# little and add a difference from the published runs.
+#   1. TD3 at the TD3 paper's settings (preset td3-paper), 5 seeds, 100k steps, on halfcheetah and hopper: Brax's
+#      robots on MJX, and Gymnasium's own envs (gym:HalfCheetah-v5, gym:Hopper-v5), read against the paper's curves.
+#   2. The table: prioritised SPG (Table 7.5's preset), SPG, SPG+TD3 and TD3, 5 seeds, 100k steps, on ENVS.
+#   3. Prioritised SPG against TD3 at 300k steps, 3 seeds, on hopper and walker2d of ENVS.
+# Usage: bash experiments/quality_cpu.sh [OUT] [STAGES]    (OUT default results/issue44; STAGES default "1 2 3")
+# ENVS (the table's four envs; default the Brax robots on MJX) may name gym: envs instead, e.g.
+#   ENVS="gym:HalfCheetah-v5 gym:Hopper-v5 gym:Walker2d-v5 gym:Ant-v5" bash experiments/quality_cpu.sh
+# Logs: OUT/logs/stage<N>.log. Report: python experiments/report.py OUT/quality (stage 3: OUT/300k/quality).
+set -u
+out=${1:-results/issue44}; stages=${2:-1 2 3}
+envs=${ENVS:-halfcheetah hopper walker2d ant}
+here=$(dirname "$0")
+mkdir -p "$out/logs"
+for stage in $stages; do
+  case $stage in
+    1) python "$here/suite.py" quality --out "$out" --programs td3-paper --steps 100000 --seeds 5 \
+         --envs halfcheetah gym:HalfCheetah-v5 hopper gym:Hopper-v5 ;;
+    2) python "$here/suite.py" quality --out "$out" --programs per-spg spg spg-td3 td3 --steps 100000 --seeds 5 \
+         --envs $envs ;;
+    3) long=$(for e in $envs; do case $e in *opper*|*alker*) echo "$e";; esac; done)
+       python "$here/suite.py" quality --out "$out/300k" --programs per-spg td3 --steps 300000 --seeds 3 \
+         --envs $long ;;
+    *) echo "quality_cpu.sh: unknown stage $stage (valid: 1 2 3)" >&2; exit 2 ;;
+  esac >> "$out/logs/stage$stage.log" 2>&1 || { echo "quality_cpu.sh: stage $stage stopped (exit $?); run again to go on" >&2; exit 1; }
+done
