@@ -107,7 +107,8 @@ def settings(algos, envs, seeds, num_envs, backends=("auto",)) -> list[tuple[str
     out = []
     for algo in algos:
         for env in envs:
-            for backend in backends:
+            # A gym: env is Gymnasium's own physics: one backend, run.py's auto.
+            for backend in (("auto",) if env.startswith("gym:") else backends):
                 out += [(algo, env, s, num_envs[0], backend) for s in seeds]
                 out += [(algo, env, seeds[0], n, backend) for n in num_envs[1:]]
     return out
