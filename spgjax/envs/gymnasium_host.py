@@ -99,9 +99,10 @@ class GymnasiumEnv:
         self.metric_names = tuple(sorted(k for k, v in info.items() if np.ndim(v) == 0 and np.isreal(v)))
 
     def _physics(self, qpos: np.ndarray, qvel: np.ndarray, warmstart: np.ndarray) -> None:
-        env = self._env
-        env.set_state(qpos, qvel)  # mj_forward: leaves qacc_warmstart alone, which mj_step reads next
-        env.data.qacc_warmstart[:] = warmstart
+        # Written straight into MjData, not through Gymnasium's set_state, whose mj_forward would compute what
+        # mj_step's own forward pass computes again from these same inputs (and the models have no activations).
+        data = self._env.data
+        data.qpos[:], data.qvel[:], data.qacc_warmstart[:] = qpos, qvel, warmstart
 
     def _host_reset(self, seeds: np.ndarray):
         batch = seeds.shape
