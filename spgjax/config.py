@@ -26,7 +26,11 @@ BRAX_ENVS: tuple[str, ...] = (
 )
 # spgjax's own constrained tasks (spgjax/envs/pointgoal.py), registered with brax when spgjax is imported.
 POINTGOAL_ENVS: tuple[str, ...] = ("pointgoal0", "pointgoal1", "pointgoal2")
-ENVS: tuple[str, ...] = BRAX_ENVS + POINTGOAL_ENVS
+# Gymnasium's MuJoCo v5 tasks on MJX, built from Gymnasium's own XML files (spgjax/envs/mujoco_v5.py): the physics,
+# observations, rewards and terminations of published Gym/Gymnasium figures, where brax's envs of the same names
+# differ (experiments/results/issue44-physics-check/README.md).
+GYMNASIUM_MJX_ENVS: tuple[str, ...] = ("hopper-v5", "walker2d-v5", "halfcheetah-v5", "ant-v5")
+ENVS: tuple[str, ...] = BRAX_ENVS + POINTGOAL_ENVS + GYMNASIUM_MJX_ENVS
 # The tasks with the Safety Layer's continuous signals (PointGoal.safety_signals: keep-out margins of the costed
 # objects); level 0 has no hazard or vase.
 SAFETY_LAYER_ENVS: tuple[str, ...] = ("pointgoal1", "pointgoal2")
@@ -57,7 +61,7 @@ class ConfigError(ValueError):
 
 def resolve_backend(env: str, backend: str) -> str:
     """The brax backend for ``env``: ``auto`` is spring, the fastest measured on CPU (benchmarks/RESULTS.md),
-    or generalized where brax has only that (swimmer), or mjx for PointGoal (built on MJX only)."""
+    or generalized where brax has only that (swimmer), or mjx for PointGoal and the -v5 envs (built on MJX only)."""
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
     if is_gymnasium_env(env):
@@ -65,7 +69,7 @@ def resolve_backend(env: str, backend: str) -> str:
             raise ConfigError(f"{env} is Gymnasium's own env on CPU MuJoCo, not a brax backend's; drop --backend "
                               f"{backend} (valid: auto)")
         return "gymnasium"
-    if env in POINTGOAL_ENVS:
+    if env in POINTGOAL_ENVS or env in GYMNASIUM_MJX_ENVS:
         if backend not in ("auto", "mjx"):
             raise ConfigError(f"{env} runs on the mjx backend only, not {backend!r}; valid: auto, mjx")
         return "mjx"
@@ -156,9 +160,9 @@ class TrainConfig:
     algo: str = "spg"
     """Algorithm (spgjax/registry.py holds each one's defaults and agent)."""
     env: str = "halfcheetah"
-    """Environment: a brax env (halfcheetah, hopper, ...), a constrained PointGoal task (pointgoal0, pointgoal1, pointgoal2; these log test_cost), or gym:ID, one of Gymnasium's own MuJoCo envs stepped by CPU MuJoCo on the host (gym:HalfCheetah-v5; needs the gym extra)."""
+    """Environment: a brax env (halfcheetah, hopper, ...), a constrained PointGoal task (pointgoal0, pointgoal1, pointgoal2; these log test_cost), one of Gymnasium's MuJoCo v5 tasks on MJX (hopper-v5, walker2d-v5, halfcheetah-v5, ant-v5: Gymnasium's models, observations, rewards and terminations; needs the gym extra), or gym:ID, one of Gymnasium's own MuJoCo envs stepped by CPU MuJoCo on the host (gym:HalfCheetah-v5; needs the gym extra)."""
     backend: str = "auto"
-    """Brax physics backend: auto (spring, the fastest on a CPU but an approximation; generalized where brax has only that: swimmer; mjx for pointgoal*), spring, positional, generalized, mjx (MuJoCo's physics through MJX, what the learning benchmarks use)."""
+    """Brax physics backend: auto (spring, the fastest on a CPU but an approximation; generalized where brax has only that: swimmer; mjx for pointgoal* and the -v5 envs), spring, positional, generalized, mjx (MuJoCo's physics through MJX, what the learning benchmarks use)."""
     pointgoal_full_obs: bool = False
     """PointGoal: emit the hazards and vases lidars even where the level has none, as zeros, so that level 0's observation has the 60-value layout of levels 1 and 2 and an actor trained there transfers unchanged (Bounded Transfer Learning's stage 0; levels 1 and 2 already have it)."""
     steps: int = 100_000

@@ -282,7 +282,8 @@ class Renderer:
         if self.pointgoal:
             source = env.mj_model
         else:
-            source = getattr(getattr(env, "sys", None), "mj_model", None)
+            # brax's envs hold the model in sys.mj_model; spgjax's -v5 envs (MJX) as mj_model.
+            source = getattr(getattr(env, "sys", None), "mj_model", None) or getattr(env, "mj_model", None)
             if source is None:
                 raise ValueError(f"{type(env).__name__} has no MuJoCo model to render (env.sys.mj_model)")
         model = copy.copy(source)  # colours and the framebuffer size change in the copy only

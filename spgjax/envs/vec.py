@@ -16,7 +16,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from spgjax._quiet import silenced as _silenced
-from spgjax.config import ENVS, GYMNASIUM_PREFIX, POINTGOAL_ENVS, ConfigError, is_gymnasium_env, resolve_backend
+from spgjax.config import (ENVS, GYMNASIUM_MJX_ENVS, GYMNASIUM_PREFIX, POINTGOAL_ENVS, ConfigError, is_gymnasium_env,
+                           resolve_backend)
 from spgjax.ops import any_across
 
 
@@ -221,6 +222,11 @@ def make_env(name: str, backend: str = "auto", episode_length: int = 1000, **kwa
         from spgjax.envs.pointgoal import PointGoal
 
         return VecEnv(PointGoal(int(name[-1]), **kwargs), episode_length)
+    if name in GYMNASIUM_MJX_ENVS:
+        # Gymnasium's XML files are needed here only (a ConfigError names the install where they are missing).
+        from spgjax.envs import mujoco_v5
+
+        return VecEnv(mujoco_v5.make(name, **kwargs), episode_length)
     brax = _quiet_import_brax()
     _patch_brax_fluid()
     with _silenced():
