@@ -346,7 +346,7 @@ def check_env(name: str, steps: int, seed: int, log) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--steps", type=int, default=100, help="one-step replays per env (default 100)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--envs", nargs="+", default=list(ENVS), choices=list(ENVS))

@@ -87,7 +87,8 @@ def test_a_probe_lane_is_its_single_run():
     lane, single = q1(trainer, countdown, obs, np.zeros((5, 1))), q1(alone_trainer, alone, obs, np.zeros((5, 1)))
     # The two programs are compiled differently, so they round differently, and training amplifies the rounding at
     # a rate that turns on the CPU's float code: on a 2-core AVX-512 EPYC the two part by 4e-7 at 700 steps (200
-    # updates), 5e-5 at 1,000 and 3e-4 at 1,500 (where this test was first written, 4e-7 at 2,000). So 200
-    # updates, which still tell a wrong lane apart: at 700 steps a Countdown run with TwoStep's gamma 0.7 parts
-    # from this one by 0.39, and one stopped at 500 steps by 0.11.
-    np.testing.assert_allclose(lane, single, rtol=0, atol=1e-5)
+    # updates), 5e-5 at 1,000 and 3e-4 at 1,500 (where this test was first written, 4e-7 at 2,000); on a 2-core
+    # EPYC without AVX-512 (2026-12-21) by 2.8e-5 at 700 steps, at this commit and at cf31653 alike. So 200
+    # updates and a tolerance of 1e-3, which still tell a wrong lane apart: at 700 steps a Countdown run with
+    # TwoStep's gamma 0.7 parts from this one by 0.39, and one stopped at 500 steps by 0.11.
+    np.testing.assert_allclose(lane, single, rtol=0, atol=1e-3)
