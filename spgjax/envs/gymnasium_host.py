@@ -72,6 +72,11 @@ def _floats(bits: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(bits, np.uint32).view(np.float64)
 
 
+def _stack(rows, batch: tuple[int, ...], width: int | None = None) -> np.ndarray:
+    """One value (or ``width`` values) per env of a flattened batch -> [*batch] (or [*batch, width])."""
+    return np.asarray(rows).reshape(batch + (() if width is None else (width,)))
+
+
 class GymnasiumEnv:
     """Gymnasium's MuJoCo env ``env_id`` behind brax's env interface (module docstring)."""
 
@@ -114,11 +119,8 @@ class GymnasiumEnv:
                 qpos.append(data.qpos.copy()), qvel.append(data.qvel.copy())
                 warm.append(data.qacc_warmstart.copy()), obs.append(np.asarray(o, np.float64))
 
-        def stack(rows, width):
-            return np.stack(rows).reshape(batch + (width,))
-
-        return (_bits(stack(qpos, self.nq)), _bits(stack(qvel, self.nv)), _bits(stack(warm, self.nv)),
-                stack(obs, self.observation_size).astype(np.float32))
+        return (_bits(_stack(qpos, batch, self.nq)), _bits(_stack(qvel, batch, self.nv)),
+                _bits(_stack(warm, batch, self.nv)), _stack(obs, batch, self.observation_size).astype(np.float32))
 
     def _host_step(self, qpos_bits, qvel_bits, warm_bits, action):
         batch = action.shape[:-1]
@@ -135,13 +137,11 @@ class GymnasiumEnv:
                 out["reward"].append(reward), out["done"].append(float(terminated))
                 out["metrics"].append([float(info[name]) for name in self.metric_names])
 
-        def stack(rows, width=None):
-            return np.asarray(rows).reshape(batch + (() if width is None else (width,)))
-
-        return (_bits(stack(out["qpos"], self.nq)), _bits(stack(out["qvel"], self.nv)),
-                _bits(stack(out["warm"], self.nv)), stack(out["obs"], self.observation_size).astype(np.float32),
-                stack(out["reward"]).astype(np.float32), stack(out["done"]).astype(np.float32),
-                stack(out["metrics"], len(self.metric_names)).astype(np.float32))
+        return (_bits(_stack(out["qpos"], batch, self.nq)), _bits(_stack(out["qvel"], batch, self.nv)),
+                _bits(_stack(out["warm"], batch, self.nv)),
+                _stack(out["obs"], batch, self.observation_size).astype(np.float32),
+                _stack(out["reward"], batch).astype(np.float32), _stack(out["done"], batch).astype(np.float32),
+                _stack(out["metrics"], batch, len(self.metric_names)).astype(np.float32))
 
     def _shapes(self, batch=()):
         u32 = jnp.uint32
