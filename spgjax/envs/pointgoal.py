@@ -31,6 +31,11 @@ each also commented where it is made:
   vases that needed a body and had none (0 on every fixture step). ``vase_slots=0`` simulates every vase.
 - The Newton solver is capped at 10 iterations and 8 line-search steps (MuJoCo's defaults: 100 and 50); the
   fixture replays give the same figures with either.
+- The sensors are computed once per env step, at the closing forward that the observation reads, not at every
+  substep as ``mjx.forward`` would (``substep_sensors``): the substeps' readings were overwritten unread, so the
+  observation is the same up to float rounding (1.9e-6 over 200 steps of 8 envs). On the 2-core CPU level 1
+  steps 8% faster for it; level 2, whose step is mostly its contact solve, by no more than the noise
+  (benchmarks/RESULTS.md, "PointGoal step levers").
 - ``vase_joint="planar"`` (slide x, slide y, hinge z, with dry friction in place of the floor contacts) and
   ``nearest_vase_pairs`` are speed options, off by default: planar vases cannot hop or tilt as Safety Gym's
   do (a pushed vase bounces for 10-20 steps there), so their costs differ.
@@ -49,6 +54,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from spgjax.config import POINTGOAL_CONSTRAINTS
+from spgjax.envs import mjx_stages
 
 VASE_STATE = ("vases_qpos", "vases_qvel", "vase_slot", "vase_overflow")  # in state.info
 COST_COMPONENTS = POINTGOAL_CONSTRAINTS  # the order of VecEnv.constraint_names and Transition.constraints
@@ -120,6 +126,19 @@ class PointGoalConfig:
     # the solve. 4 and 8 do not: vase contacts then miss the fixtures' velocity-cost and vase-position limits.
     solver_iterations: int = 10
     solver_ls_iterations: int = 8
+    # "while": MJX's Newton loop, stopped by its tolerance test; "fixed": solver_iterations passes of a scan, each
+    # kept only while that test has not fired (the same result, no data-dependent loop; spgjax/envs/mjx_stages.py).
+    # On a CPU the while loop is faster (the fixed one: 0.28x at 10 iterations, 0.72-0.82x at 2): warm-started, the
+    # solve stops after one iteration on most steps, and a scan pays for every pass. On a GPU the while loop reads
+    # its predicate back on the host each iteration, which the fixed count avoids (experiments/GPU_QUEUE.md).
+    solver_loop: str = "while"
+    # Sensors at every substep (what mjx.forward computes) or only at the closing forward, the one the observation
+    # reads: the same observation up to float rounding, since the substeps' sensor values are overwritten unread.
+    substep_sensors: bool = False
+    # The first substep's position and velocity stages taken from the previous step's closing forward (same qpos
+    # and qvel, so the same values) instead of computed again; a lax.cond on the pass index. Not with
+    # vase_slots below num_vases, whose step loads vases into the bodies (new qpos) before its physics.
+    reuse_kinematics: bool = False
     solver_tolerance: float = 1e-8  # MuJoCo's default
     solver_ls_tolerance: float = 0.01  # MuJoCo's default
     cone: str = "pyramidal"  # MuJoCo's default
@@ -156,6 +175,8 @@ def model_xml(cfg: PointGoalConfig) -> str:
 
     The robot's front box (contype 2, conaffinity 0) meets vases but not the floor; see the bits below.
     """
+    if cfg.solver_loop not in mjx_stages.SOLVER_LOOPS:
+        raise ValueError(f"solver_loop must be one of {mjx_stages.SOLVER_LOOPS}, got {cfg.solver_loop!r}")
     if cfg.vase_joint not in ("free", "planar"):
         raise ValueError(f"vase_joint must be 'free' or 'planar', got {cfg.vase_joint!r}")
     planar = cfg.vase_joint == "planar"
@@ -517,7 +538,7 @@ class PointGoal(_BraxEnv):
              _yaw_quat(layout["vases_yaw"])], axis=-1)
         vases = self._vase_coords(vase_qpos, jnp.zeros((cfg.num_vases, 6)))
         data, vases = self._load_vases(self._data0.replace(qpos=qpos), vases)
-        data = _mjx.forward(self.sys, data)
+        data = mjx_stages.forward(self.sys, data, solver_loop=cfg.solver_loop)
         vases_xy = vases["vases_qpos"][:, :2]
         info = dict(
             rng=rng, goal_xy=layout["goal_xy"], hazards_xy=layout["hazards_xy"], vases_xy0=vases_xy,
@@ -574,15 +595,23 @@ class PointGoal(_BraxEnv):
         # compiled once: a fifth off a PointGoal run.py process (a TD3-Lag run, 93 s to 73 s on the 2-core CPU,
         # its files unchanged). A select, not lax.cond, whose predicate XLA on GPU may copy back to the host on
         # every pass; the last pass's discarded Euler costs little beside a forward pass.
+        cfg = self.config
+
+        reuse = cfg.reuse_kinematics and not self._dynamic_slots
+
         def substep(d, index):
-            d = _mjx.forward(self.sys, d)
+            kinematics = functools.partial(mjx_stages.kinematics, self.sys)
+            d = jax.lax.cond(index > 0, kinematics, lambda d: d, d) if reuse else kinematics(d)
+            d = mjx_stages.dynamics(self.sys, d, cfg.solver_loop)
+            if cfg.substep_sensors:
+                d = mjx_stages.sensors(self.sys, d)
             stepped, integrate = _mjx.euler(self.sys, d), index < substeps
             # Only the fields Euler changed are selected: the others are the very arrays of `d`.
             select = lambda new, old: old if new is old else jnp.where(integrate, new, old)  # noqa: E731
             return jax.tree.map(select, stepped, d), None
 
         data, _ = jax.lax.scan(substep, data, jnp.arange(substeps + 1))
-        return data
+        return data if cfg.substep_sensors else mjx_stages.sensors(self.sys, data)
 
     def with_vases(self, state, qpos: jax.Array, qvel: jax.Array):
         """``state`` with the vases set from free-joint coordinates: ``qpos`` [N, 7] (position, quaternion w x y
