@@ -367,6 +367,26 @@ def main() -> None:
             out.append(f"| {r['model']} | {r['level']} | {r['num_envs']} | {r['steps_per_s']:.0f} | "
                        f"{r['ms_per_vector_step']:.2f} | {r['compile_s']:.1f} | {r['cost_rate']:.3f} |")
         out.append("")
+    out += ["### PointGoal step levers, timed against each other (issue 45)", "",
+            "`benchmarks/pointgoal_levers.py`: each variant is a `PointGoalConfig` override of the step's program; "
+            "all are compiled first, then each round times one call of every variant in turn (order rotated), so "
+            "that the machine's drift falls on all alike. `vs baseline`: the median over rounds of the baseline's "
+            "call time over the variant's in the same round (above 1: faster), with the lowest and highest round. "
+            "`substep_sensors=false`: sensors only at the closing forward; `reuse_kinematics` (at commit 076985c, "
+            "removed after this measurement): the first substep took the position and velocity stages of the "
+            "previous step's closing forward; `solver_loop=fixed`: "
+            "the Newton solve as a scan of `solver_iterations` passes instead of MJX's tolerance-stopped while loop "
+            "(spgjax/envs/mjx_stages.py).", ""]
+    for data in _load("*pointgoal_levers*.json"):
+        out += [_meta_line(data) + f" {data['meta'].get('num_envs')} envs, {data['meta'].get('scan_steps')} vector "
+                f"steps a call, {data['meta'].get('rounds')} rounds.", "",
+                "| variant | overrides | level | steps/s (median) | vs baseline, median [min, max] | compile s |",
+                "|---|---|---|---|---|---|"]
+        for r in data["results"]:
+            overrides = ", ".join(f"{k}={v}" for k, v in r["overrides"].items()) or "(the defaults then)"
+            out.append(f"| {r['variant']} | {overrides} | {r['level']} | {r['steps_per_s']:.0f} | "
+                       f"{r['ratio_median']:.3f} [{r['ratio_min']:.3f}, {r['ratio_max']:.3f}] | {r['compile_s']:.1f} |")
+        out.append("")
     for data in _load("*safety_gymnasium*.json"):
         out += [_meta_line(data), "", "| level | Safety-Gymnasium steps/s (one core) |", "|---|---|"]
         for r in data["results"]:

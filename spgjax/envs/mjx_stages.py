@@ -5,11 +5,8 @@ sensors, the velocity stage (velocities, passive and bias forces), the velocity 
 acceleration, the constraint solve and the acceleration sensors. ``forward(m, d)`` here composes the same
 functions of ``mujoco.mjx`` in the same order, so the numbers are MJX's; what the caller chooses is
 
-- ``sensors``: whether the three sensor stages run (their outputs feed nothing else in the pass, so a substep
-  whose sensors are overwritten before anyone reads them need not compute them);
-- ``kinematics``: whether the position and velocity stages run (they read only qpos and qvel, so after a pass at
-  the same qpos and qvel, as an env step's closing forward leaves the next step's first substep, they are
-  already in ``d``);
+- ``sensors_too``: whether the three sensor stages run (their outputs feed nothing else in the pass, so a
+  substep whose sensors are overwritten before anyone reads them need not compute them);
 - ``solver_loop``: MJX's Newton loop (``"while"``, a while loop that stops at the tolerance test) or
   ``"fixed"``: ``m.opt.iterations`` passes of a ``lax.scan``, each kept only while that same test has not
   stopped the solve, so the same iterations take effect and the result is the while loop's. A fixed trip count
@@ -102,9 +99,7 @@ def dynamics(m, d, solver_loop: str = "while"):
     return solve_fixed(m, d) if solver_loop == "fixed" else _solver.solve(m, d)
 
 
-def forward(m, d, *, sensors_too: bool = True, kinematics_too: bool = True, solver_loop: str = "while"):
-    """``mjx.forward`` by stages (see the module docstring); with every stage and ``"while"``, MJX's own."""
-    if kinematics_too:
-        d = kinematics(m, d)
-    d = dynamics(m, d, solver_loop)
+def forward(m, d, *, sensors_too: bool = True, solver_loop: str = "while"):
+    """``mjx.forward`` by stages (see the module docstring); with the sensors and ``"while"``, MJX's own."""
+    d = dynamics(m, kinematics(m, d), solver_loop)
     return sensors(m, d) if sensors_too else d

@@ -135,10 +135,6 @@ class PointGoalConfig:
     # Sensors at every substep (what mjx.forward computes) or only at the closing forward, the one the observation
     # reads: the same observation up to float rounding, since the substeps' sensor values are overwritten unread.
     substep_sensors: bool = False
-    # The first substep's position and velocity stages taken from the previous step's closing forward (same qpos
-    # and qvel, so the same values) instead of computed again; a lax.cond on the pass index. Not with
-    # vase_slots below num_vases, whose step loads vases into the bodies (new qpos) before its physics.
-    reuse_kinematics: bool = False
     solver_tolerance: float = 1e-8  # MuJoCo's default
     solver_ls_tolerance: float = 0.01  # MuJoCo's default
     cone: str = "pyramidal"  # MuJoCo's default
@@ -586,7 +582,8 @@ class PointGoal(_BraxEnv):
         action during the first substep: 0.0115 rad of heading and 3e-4 m per step against CPU MuJoCo.) The
         closing ``forward`` makes the sensors and contacts read after the step belong to the final state, as
         Safety-Gymnasium's ``mj_forward`` after its substeps does; it costs one forward pass per env step more
-        than the substeps themselves."""
+        than the substeps themselves. The sensors are computed once, after that closing forward (unless
+        ``substep_sensors``): in the substeps they would be overwritten unread."""
         data, substeps = data.replace(ctrl=action), self.config.substeps
 
         # One forward pass in the program, not two: substeps + 1 passes of a scan, each a forward, then Euler kept
@@ -597,12 +594,11 @@ class PointGoal(_BraxEnv):
         # every pass; the last pass's discarded Euler costs little beside a forward pass.
         cfg = self.config
 
-        reuse = cfg.reuse_kinematics and not self._dynamic_slots
-
+        # Every pass computes its kinematics, the first one's included, although the previous step's closing forward
+        # left them in `data` (same qpos and qvel): skipping them there (a lax.cond on the pass index, commit
+        # 076985c) measured no gain beyond the noise on the 2-core CPU (benchmarks/RESULTS.md).
         def substep(d, index):
-            kinematics = functools.partial(mjx_stages.kinematics, self.sys)
-            d = jax.lax.cond(index > 0, kinematics, lambda d: d, d) if reuse else kinematics(d)
-            d = mjx_stages.dynamics(self.sys, d, cfg.solver_loop)
+            d = mjx_stages.dynamics(self.sys, mjx_stages.kinematics(self.sys, d), cfg.solver_loop)
             if cfg.substep_sensors:
                 d = mjx_stages.sensors(self.sys, d)
             stepped, integrate = _mjx.euler(self.sys, d), index < substeps
