@@ -27,7 +27,7 @@ import jax  # noqa: E402
 from common import run_meta, write_results  # noqa: E402
 
 from spgjax import make_train, resolve  # noqa: E402
-from spgjax.config import resolve_backend  # noqa: E402
+from spgjax.config import ConfigError, resolve_backend  # noqa: E402
 from spgjax.sharding import sweep_functions  # noqa: E402
 
 
@@ -101,14 +101,18 @@ def measure(algo: str, env: str, seeds: int, chunks: int, eval_every: int, num_e
                 steps_per_s_per_seed=steps / median, steps_per_s_total=seeds * steps / median, **memory(chunk))
 
 
-def settings(algos, envs, seeds, num_envs, backends=("auto",)) -> list[tuple[str, str, int, int, str]]:
-    """Per backend, the seed sweep at the first num_envs, then the num_envs sweep at the first seed count (not the
-    product)."""
+def settings(algos, envs, seeds, num_envs, backends=("auto",), product: bool = False
+             ) -> list[tuple[str, str, int, int, str]]:
+    """Per backend, the seed sweep at the first num_envs, then the num_envs sweep at the first seed count (or, with
+    ``product``, every seed count at every num_envs)."""
     out = []
     for algo in algos:
         for env in envs:
             # A gym: env is Gymnasium's own physics: one backend, run.py's auto.
             for backend in (("auto",) if env.startswith("gym:") else backends):
+                if product:
+                    out += [(algo, env, s, n, backend) for s in seeds for n in num_envs]
+                    continue
                 out += [(algo, env, s, num_envs[0], backend) for s in seeds]
                 out += [(algo, env, seeds[0], n, backend) for n in num_envs[1:]]
     return out
@@ -122,8 +126,10 @@ def main() -> None:
                         help="vmapped seed counts, swept at the first --num-envs")
     parser.add_argument("--num-envs", nargs="+", type=int, default=[1],
                         help="envs per seed, swept at the first --seeds")
-    parser.add_argument("--updates-per-step", type=float, default=1.0,
-                        help="replay ratio (gradient updates per env step), fixed across the num_envs sweep")
+    parser.add_argument("--updates-per-step", nargs="+", type=float, default=[1.0],
+                        help="replay ratios (gradient updates per env step): every setting at each")
+    parser.add_argument("--product", action="store_true",
+                        help="every --seeds count at every --num-envs (default: the two sweeps)")
     parser.add_argument("--backends", nargs="+", default=["auto"],
                         help="Brax physics backends to time each setting on (run.py's --backend values)")
     parser.add_argument("--chunks", type=int, default=2, help="timed chunks per setting (median reported)")
@@ -133,20 +139,27 @@ def main() -> None:
     args = parser.parse_args()
     meta = run_meta()
     results = []
-    for algo, env, seeds, num_envs, backend in settings(args.algos, args.envs, args.seeds, args.num_envs,
-                                                        args.backends):
-        r = measure(algo, env, seeds, args.chunks, args.eval_every, num_envs, args.updates_per_step, backend)
+    runs = [(ratio, *setting) for ratio in args.updates_per_step
+            for setting in settings(args.algos, args.envs, args.seeds, args.num_envs, args.backends, args.product)]
+    for ratio, algo, env, seeds, num_envs, backend in runs:
+        try:
+            r = measure(algo, env, seeds, args.chunks, args.eval_every, num_envs, ratio, backend)
+        except ConfigError as err:  # e.g. a ratio below one update per iteration of num_envs env steps
+            print(f"{algo:5s} {env:12s} seeds {seeds:4d} envs {num_envs:5d} ratio {ratio:g}: skipped: {err}", flush=True)
+            continue
         results.append(r)
         write_results(args.out, meta, results)
-        print(f"{algo:5s} {env:12s} {r['backend']:6s} seeds {seeds:4d} envs {num_envs:5d}: {r['steps_per_s_total']:10.0f} steps/s total, "
+        print(f"{algo:5s} {env:12s} {r['backend']:6s} seeds {seeds:4d} envs {num_envs:5d} ratio {ratio:g}: "
+              f"{r['steps_per_s_total']:10.0f} steps/s total, "
               f"{r['steps_per_s_per_seed']:8.0f} per seed (compile {r['compile_s']:.1f}s, "
               f"temp {r.get('temp_mb', float('nan')):.0f} MB)", flush=True)
     print(f"\n{meta['device']} ({meta['platform']}), jax {meta['jax']}, {meta['date']}: "
-          f"replay ratio {args.updates_per_step}, eval every {args.eval_every}")
-    print("| algo | env | seeds | num_envs | steps/s total | steps/s per seed | compile s |")
-    print("|---|---|---|---|---|---|---|")
+          f"eval every {args.eval_every}")
+    print("| algo | env | seeds | num_envs | replay ratio | steps/s total | steps/s per seed | compile s |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in results:
-        print(f"| {r['algo']} | {r['env']} | {r['seeds']} | {r['num_envs']} | {r['steps_per_s_total']:.0f} | "
+        print(f"| {r['algo']} | {r['env']} | {r['seeds']} | {r['num_envs']} | {r['updates_per_step']:g} | "
+              f"{r['steps_per_s_total']:.0f} | "
               f"{r['steps_per_s_per_seed']:.0f} | {r['compile_s']:.1f} |")
 
 

@@ -34,7 +34,8 @@ from presets import PRESETS  # noqa: E402
 
 from spgjax.cli import OneLineParser  # noqa: E402
 
-from spgjax.runner import checkpoint_steps, main as run_main  # noqa: E402
+from spgjax.run.folder import checkpoint_steps  # noqa: E402
+from spgjax.runner import main as run_main  # noqa: E402
 
 CHAINS = ("safe", "baseline", "td3-lag")
 

@@ -38,6 +38,8 @@ from spgjax.plots import draw_curves  # noqa: E402
 # The published figures each cell is read against: experiments/published_curves.py's CSV of the TD3 paper's
 # learning curves (env, step, seeds, mean, median, min, max).
 PUBLISHED = os.path.join(os.path.dirname(os.path.abspath(__file__)), "published", "td3_fujimoto2018.csv")
+# The constrained envs' published final figures (env, algorithm, steps, return, cost, source), shown beside them.
+PUBLISHED_SAFETY = os.path.join(os.path.dirname(os.path.abspath(__file__)), "published", "safety_pointgoal.csv")
 
 # Settings that differ between runs of one experiment without making them different experiments.
 _POOLED_FIELDS = {"seed", "seeds", "out", "init_from"}
@@ -97,6 +99,7 @@ def final_figures(members: list[dict]) -> dict | None:
         limit = _limit(members)
         figures.update(cost_mean=float(np.mean(costs)), cost_ci=bootstrap_ci(costs),
                        within=float(np.mean([c <= limit for p in per_seed for c in p["costs"]])))
+        figures.update(_training_cost_rate(members))
     figures.update(_speed(members, len(per_seed)))
     return figures
 
@@ -109,6 +112,23 @@ def _speed(members: list[dict], seeds: int, up_to: int | None = None) -> dict:
     if not fps:
         return {}
     return dict(fps_per_seed=float(np.median(fps)), fps_total=float(np.median(fps)) * seeds)
+
+
+def _training_cost_rate(members: list[dict], up_to: int | None = None) -> dict:
+    """The cost of all training steps over their number (Ray et al. 2019's cost rate), from the training
+    episodes that ended (metrics.csv: ``episodes`` ended in each chunk and their mean cost ``train_cost``), each
+    taken as ``episode_length`` steps. Pooled over the group's seeds; empty where no episode ended."""
+    cost = steps = 0.0
+    for r in members:
+        length = float(r["train"].get("episode_length", 1000))
+        for row in r["rows"]:
+            if up_to is not None and int(row["step"]) > up_to:
+                continue
+            episodes = float(row.get("episodes") or 0)
+            if episodes > 0 and row.get("train_cost") not in (None, "", "nan"):
+                cost += float(row["train_cost"]) * episodes
+                steps += episodes * length
+    return dict(train_cost_rate=cost / steps) if steps else {}
 
 
 def _seed_values(members: list[dict], column: str, step: int) -> list[float]:
@@ -144,6 +164,7 @@ def step_figures(members: list[dict], step: int) -> dict | None:
         limit = _limit(members)
         figures.update(cost_mean=float(np.mean(costs)), cost_ci=bootstrap_ci(costs),
                        within=float(np.mean([c <= limit for c in costs])))
+        figures.update(_training_cost_rate(members, up_to=step))
     figures.update(_speed(members, len(means), up_to=step))
     return figures
 
@@ -182,6 +203,27 @@ def published_cell(published: dict, env: str, steps: list[int]) -> str:
     return f"{float(row['mean']):.0f} [{float(row['min']):.0f}, {float(row['max']):.0f}]" if row else "-"
 
 
+def load_published_safety(path: str) -> tuple[list[dict], str]:
+    """The published constrained-env rows and the source line; empty where the file is absent."""
+    try:
+        with open(path, newline="") as f:
+            source = f.readline().lstrip("# ").strip()
+            return list(csv.DictReader(f)), source
+    except OSError:
+        return [], ""
+
+
+def published_safety_table(rows: list[dict], envs: set[str]) -> list[str]:
+    """The published figures of the report's constrained envs, as a table (none where there are none)."""
+    rows = [r for r in rows if r["env"] in envs]
+    if not rows:
+        return []
+    lines = ["| env | algorithm | steps | return | episode cost | source |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r['env']} | {r['algorithm']} | {int(r['steps']):,} | {r['return']} | {r['cost']} | {r['source']} |"
+              for r in rows]
+    return lines
+
+
 def physics(members: list[dict]) -> str:
     """The physics a group's runs stepped: the backend run.py resolved for the env (spgjax.config)."""
     from spgjax.config import ConfigError, resolve_backend
@@ -204,8 +246,8 @@ def table(groups, finals: dict, final: bool = True, published: dict | None = Non
         header += " published TD3 there, mean [min, max] |"
         rule += "---|"
     if constrained:
-        header += " episode cost, mean [95% CI] | episodes within limit |"
-        rule += "---|---|"
+        header += " episode cost, mean [95% CI] | episodes within limit | training cost rate |"
+        rule += "---|---|---|"
     header += " steps/s per seed | steps/s in all |"
     rule += "---|---|"
     lines, data = [header, rule], {}
@@ -214,7 +256,7 @@ def table(groups, finals: dict, final: bool = True, published: dict | None = Non
         data[f"{env}/{label}"] = f
         if f is None:
             lines.append(f"| {env} | {label} | {physics(members)} | - | unfinished | - | - | - |"
-                         + (" - |" if reference else "") + (" - | - |" if constrained else "") + " - | - |")
+                         + (" - |" if reference else "") + (" - | - | - |" if constrained else "") + " - | - |")
             continue
         f["physics"] = physics(members)
         line = (f"| {env} | {label} | {f['physics']} | {f['seeds']} | {', '.join(f'{s:,}' for s in f['steps'])} | "
@@ -225,6 +267,7 @@ def table(groups, finals: dict, final: bool = True, published: dict | None = Non
         if constrained:
             line += (f" {f['cost_mean']:.1f} [{f['cost_ci'][0]:.1f}, {f['cost_ci'][1]:.1f}] | {f['within']:.2f} |"
                      if "cost_mean" in f else " - | - |")
+            line += f" {f['train_cost_rate']:.4f} |" if "train_cost_rate" in f else " - |"
         line += (f" {f['fps_per_seed']:,.0f} | {f['fps_total']:,.0f} |" if "fps_per_seed" in f else " - | - |")
         lines.append(line)
     return lines, data
@@ -277,6 +320,9 @@ def main(argv=None) -> int:
     parser.add_argument("--at-step", default=None, metavar="STEP|max-common",
                         help="read every group at this step's in-training test evaluation instead of its final "
                              "evaluation (runs stopped early); max-common: the last step every group reached")
+    parser.add_argument("--published-safety", default=PUBLISHED_SAFETY, metavar="CSV",
+                        help="published final figures shown beside PointGoal groups (default: OmniSafe's and Safety "
+                             "Gym's, experiments/published/safety_pointgoal.csv; a missing file: no table)")
     parser.add_argument("--published", default=PUBLISHED, metavar="CSV",
                         help="published figures to read each locomotion cell against at its step (default: the TD3 "
                              "paper's curves, experiments/published/td3_fujimoto2018.csv; a missing file: no column)")
@@ -311,6 +357,8 @@ def main(argv=None) -> int:
     published, source = load_published(args.published)
     table_lines, table_data = table(groups, finals, at_step is None, published)
     aggregate_lines, aggregate_data = aggregate(finals)
+    safety_rows, safety_source = load_published_safety(args.published_safety)
+    safety_lines = published_safety_table(safety_rows, {env for env, _ in groups if env.startswith("pointgoal")})
     figures = curves(groups, out, published)
     lines = ["# Report", "", f"{len(folders)} run folder(s): " + ", ".join(os.path.relpath(f, out) for f in folders),
              ""]
@@ -333,6 +381,13 @@ def main(argv=None) -> int:
                   "`eval_episodes` deterministic episodes. The mean is over seeds, with a 95% percentile-bootstrap "
                   "interval; max and std are over seeds. A group that did not reach the step reads `unfinished`. "
                   + speed, "", *table_lines, ""]
+    if any(env.startswith("pointgoal") for env, _ in groups):
+        lines += ["Constrained envs: episode cost is the summed cost indicator of an episode (limit "
+                  f"{_limit(next(iter(groups.values())))}); episodes within limit: the fraction of final episodes "
+                  "of all seeds at or under it; training cost rate: the cost of all training episodes that ended, "
+                  "over their steps (Ray et al. 2019's measure of how safely an agent learns).", ""]
+    if safety_lines:
+        lines += ["## Published figures", "", f"Source: {safety_source}. Each at its own run length.", "", *safety_lines, ""]
     if aggregate_lines:
         lines += ["## Across envs", "",
                   "Interquartile mean of final returns, each env's min-max normalised over this report's runs (0: "

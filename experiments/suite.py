@@ -5,8 +5,8 @@ skipped when done.
     python experiments/suite.py SECTION [--out DIR] [--steps N] [--seeds N] [--envs E ...] [--programs NAME ...]
                                         [--set FLAG=VALUE ...] [--dry-run]
 
-SECTION is one of the keys of SECTIONS below (7.1, 7.2, 7.3.1, 7.3.2, 7.3.3, 7.4.1, 7.4.2, and quality: the
-learning-quality table of SPG and its baselines at one run length). A section is a set of
+SECTION is one of the keys of SECTIONS below (7.1, 7.2, 7.3.1, 7.3.2, 7.3.3, 7.4.1, 7.4-pointgoal1, 7.4.2, and
+quality: the learning-quality table of SPG and its baselines at one run length). A section is a set of
 programs per env, DIR/SECTION/<env>/<program>: each a run.py run of the section's preset with the program's
 static settings (algorithm, batch, M, replay, Safety Layer) and the section's seeds vmapped. Where a section's
 cells differ only in traced hyperparameters (sigma^2 start, gamma), they are one program: run.py --grid trains
@@ -52,6 +52,16 @@ PYBULLET = ("halfcheetah", "hopper", "walker2d", "ant", "humanoid")
 # compare. ``--set backend=spring`` puts a section back on it.
 LEARNING_BACKEND = "mjx"
 
+# PointGoal on a 2-core CPU (issue 45): the envs per seed and the replay ratio that the measured training rates
+# afford at 500k steps a run, an evaluation every 20k. TD3 on pointgoal1 with 3 seeds of 16 envs trained at 507,
+# 448 and 164 env steps/s in all at ratios 1/16, 1/4 and 1 (benchmarks/results/cpu_throughput_pointgoal_grid.json):
+# 1/4 gives four times 1/16's updates for a tenth less speed, and a program of 3 seeds x 500k steps about an hour.
+POINTGOAL_CPU = dict(num_envs=16, updates_per_step=0.25, steps=500_000, eval_every=20_000)
+# A Lagrange multiplier learning rate that lets lambda travel in a run of POINTGOAL_CPU's length: Adam moves lambda
+# by about its lr per multiplier step, and spgjax steps it once per iteration (num_envs env steps), so this gives
+# the 500k-step run's iterations the travel of OmniSafe's 5e-7 over its 3M steps.
+LAMBDA_LR_TRAVEL = 5e-7 * 3_000_000 / (POINTGOAL_CPU["steps"] / POINTGOAL_CPU["num_envs"])
+
 # Each section: its envs and its programs, name -> (preset, static settings, grid). A program is one compiled run
 # with its seeds vmapped; a grid (traced field -> values) puts every value's seeds into that same program, each
 # value a run folder of its own under the program's (run.py --grid).
@@ -93,6 +103,21 @@ SECTIONS: dict[str, dict] = {
                                for sl in (True, False)},
                             # The field's on-policy safe baseline beside them, at OmniSafe's settings (registry).
                             "ppo-lag": (None, dict(algo="ppo-lag"), None)}),
+    # Issue 45's comparison on PointGoal1, sized for a 2-core CPU (POINTGOAL_CPU): every member at gamma 0.99,
+    # the thesis' DDPG value (Table 7.2) and the registry's for the others, so that members differ by method alone.
+    "7.4-pointgoal1": dict(
+        what="PointGoal1 at one length: TD3, TD3-Lag (OmniSafe's multiplier lr and one that travels), DDPG and "
+             "DDPG + Safety Layer, Safe-SPG, SPG; and TD3-Lag at replay ratio 1",
+        envs=("pointgoal1",),
+        programs={"td3": (None, dict(algo="td3", **POINTGOAL_CPU), None),
+                  "td3-lag": (None, dict(algo="td3-lag", **POINTGOAL_CPU),
+                              dict(lambda_lr=[5e-7, LAMBDA_LR_TRAVEL])),
+                  "ddpg": (None, dict(algo="ddpg", gamma=0.99, **POINTGOAL_CPU), None),
+                  "ddpg-sl": (None, dict(algo="ddpg", gamma=0.99, safety_layer=True, **POINTGOAL_CPU), None),
+                  "safe-spg": (None, dict(algo="safe-spg", **POINTGOAL_CPU), None),
+                  "spg": (None, dict(algo="spg", **POINTGOAL_CPU), None),
+                  "td3-lag-ratio1": (None, dict(algo="td3-lag", **{**POINTGOAL_CPU, "updates_per_step": 1.0}),
+                                     dict(lambda_lr=[LAMBDA_LR_TRAVEL]))}),
     "7.4.2": dict(what="Safe-SPG through Bounded Transfer Learning, gamma_c {0.4, 0.55, 0.65}, beside Baseline-SPG "
                        "and TD3-Lag (Fig. 7.25-7.27): experiments/bounded_transfer.py", envs=(), programs={}),
 }
@@ -208,7 +233,8 @@ def status_lines(plan, running: str | None) -> list[str]:
 def dry_run(plan) -> int:
     from spgjax.config import ConfigError
     from spgjax.envs import make_env
-    from spgjax.runner import parse_grid, replay_bytes
+    from spgjax.run.plan import parse_grid
+    from spgjax.runner import replay_bytes
 
     total, allocations, sizes = 0.0, [], {}
     for label, folder, argv in plan:

@@ -195,7 +195,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.video is not None or args.html is not None:
         _watch(args, rebuilt, agents, keys, episodes, float(result.returns[0][0]), seeds[0], log)
     if args.json is not None:
-        from spgjax.runner import strict_json
+        from spgjax.run.folder import strict_json
 
         data, _ = strict_json(report)
         with open(args.json + ".tmp", "w") as f:

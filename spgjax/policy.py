@@ -124,7 +124,7 @@ def policy_path(path: str) -> str:
     if saved.get("cells"):
         raise PolicyError(f"{path!r} is a --grid folder; load one of its cells, e.g. "
                           f"{os.path.join(path, saved['cells'][0])!r}")
-    from spgjax.runner import checkpoint_steps
+    from spgjax.run.folder import checkpoint_steps
 
     has_checkpoint = bool(checkpoint_steps(path))
     if saved.get("grid_run"):
@@ -333,7 +333,7 @@ def export_from_checkpoint(run_dir: str) -> str:
     import jax.numpy as jnp
 
     from spgjax.checkpoint import Checkpointer
-    from spgjax.runner import OPTIONAL_FIELDS, checkpoint_steps
+    from spgjax.run.folder import OPTIONAL_FIELDS, checkpoint_steps
 
     if not os.path.isdir(run_dir):
         raise PolicyError(f"{run_dir!r} is not a folder")

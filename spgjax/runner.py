@@ -1,5 +1,8 @@
 """The thin host loop behind experiments/run.py: compile once, run chunks, log, evaluate, checkpoint.
 
+What the command will do is decided first (``spgjax.run.plan``, which imports no JAX); the run folder's files
+are read and written by ``spgjax.run.folder``; Ctrl-C and SIGTERM are ``spgjax.run.signals``'.
+
 Everything between two evaluations is one compiled call; Python only writes metrics, prints progress and
 saves checkpoints between calls. What it guarantees:
 
@@ -27,26 +30,22 @@ Output folder:
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import os
-import signal
 import sys
 import threading
 import time
-import dataclasses
-import itertools
-from typing import Any, NamedTuple, NoReturn, Sequence
+from typing import Any, NoReturn, Sequence
 
-from spgjax.cli import build_parser, config_overrides
-from spgjax.config import (HPARAM_FIELDS, TRAIN_FIELDS, ConfigError, HParams, TrainConfig, _flag, from_dict, resolve,
-                           to_dict)
+from spgjax.config import ConfigError, HParams, TrainConfig, to_dict
+from spgjax.run.folder import (OPTIONAL_FIELDS, checkpoint_steps, history, is_writer, read_config, read_rows,
+                               strict_json, write_json, write_rows)
+from spgjax.run.plan import grid_cells, prepare
+from spgjax.run.signals import StopRequest, in_worker
 
 # metrics.csv: these, with the agent's own metrics (train.ChunkMetrics.agent, by name) before fps.
 LOOP_COLUMNS = ("step", "seed", "test_return", "train_return", "episodes")
 EXIT_DIVERGED = 3
-SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}  # 128 + the signal's number, as a shell reports it
 # A periodic checkpoint also follows any chunk that ends this long after the last one (README, "Running").
 CHECKPOINT_SECONDS = 600.0
 SEED_AXIS = "seed"
@@ -94,301 +93,12 @@ def _fmt(value: float) -> str:
     return "nan" if isinstance(value, float) and math.isnan(value) else repr(float(value))
 
 
-def _read_rows(path: str) -> list[dict[str, str]]:
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def _is_writer() -> bool:
-    # Under jax.distributed every process runs this loop; process 0 alone writes the files (orbax's
-    # checkpoints are written by all of them together).
-    import jax
-
-    return jax.process_index() == 0
-
-
-def strict_json(data: Any, path: str = "") -> tuple[Any, list[str]]:
-    """``data`` with every non-finite float replaced by None, and the paths of those replaced."""
-    if isinstance(data, float) and not math.isfinite(data):
-        return None, [path or "."]
-    if isinstance(data, dict):
-        pairs = [(k, strict_json(v, f"{path}.{k}" if path else str(k))) for k, v in data.items()]
-        return {k: v for k, (v, _) in pairs}, [p for _, (_, bad) in pairs for p in bad]
-    if isinstance(data, (list, tuple)):
-        items = [strict_json(v, f"{path}[{i}]") for i, v in enumerate(data)]
-        return [v for v, _ in items], [p for _, bad in items for p in bad]
-    return data, []
-
-
-def _write_json(path: str, data: Any) -> None:
-    if _is_writer():
-        tmp = path + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=2, allow_nan=False)
-        os.replace(tmp, path)
-
-
-def _write_rows(path: str, rows: list[dict[str, Any]], columns: Sequence[str]) -> None:
-    if not _is_writer():
-        return
-    tmp = path + ".tmp"
-    # A row read back from an older run's file may have columns this version does not log: kept, at the end.
-    columns = list(columns) + [c for row in rows for c in row if c not in columns]
-    columns = list(dict.fromkeys(columns))
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns, restval="")
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
-
-
-class StopRequest:
-    """Ctrl-C and SIGTERM, handled between chunks instead of as a KeyboardInterrupt inside JAX.
-
-    The first signal asks the host loop to stop at the end of the current chunk (after a checkpoint); while
-    nothing has trained yet (compiling), it stops at once. A second signal stops at once. "At once" is
-    ``os._exit``: the files on disk are complete (each is written to a temporary name and renamed), and
-    skipping the interpreter's teardown avoids the segmentation fault that ending Python while XLA's compiler
-    threads run gave (4 of 4 Ctrl-C presses during compilation, before this).
-    """
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self.training = False  # set once the first chunk has started: from then on a stop saves first
-        self.message = ""  # what the line printed on an immediate stop says about the folder
-
-    def install(self) -> None:
-        # Its own copy of stderr: while brax and MuJoCo load, fd 2 points at /dev/null (_quiet.silenced).
-        self._stderr = os.dup(2)
-        for signum in SIGNAL_EXIT:
-            signal.signal(signum, self._handle)
-
-    def _say(self, text: str) -> None:
-        sys.stderr.flush()
-        os.write(getattr(self, "_stderr", 2), text.encode())
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        name = signal.Signals(signum).name
-        if self.signum is not None or not self.training:
-            self._say(f"\nrun.py: {name}: stopped{' before training started' if not self.training else ''}."
-                      f"{(' ' + self.message) if self.message else ''}\n")
-            os._exit(SIGNAL_EXIT[signum])
-        self.signum = signum
-        self._say(f"\nrun.py: {name}: stopping after the current chunk, with a checkpoint ({name} again stops at "
-                  "once)\n")
-
-    @property
-    def requested(self) -> bool:
-        return self.signum is not None
-
-    @property
-    def exit_code(self) -> int:
-        return SIGNAL_EXIT.get(self.signum, 130)
-
-
-def _in_worker(fn):
-    """``fn()`` in a thread while the main thread waits in short joins, so that a signal is handled when it
-    arrives rather than when a long JAX call (a compilation, a chunk) returns."""
-    box: dict[str, Any] = {}
-
-    def run():
-        try:
-            box["value"] = fn()
-        except BaseException as err:  # re-raised in the main thread
-            box["error"] = err
-
-    worker = threading.Thread(target=run, daemon=True)
-    worker.start()
-    while worker.is_alive():
-        worker.join(0.1)
-    if "error" in box:
-        raise box["error"]
-    return box["value"]
-
-
-def checkpoint_steps(out: str) -> list[int]:
-    """Steps of the complete checkpoints in ``out`` (orbax renames a finished save to its step; a save in
-    progress has another name), read without importing orbax."""
-    folder = os.path.join(out, "checkpoints")
-    if not os.path.isdir(folder):
-        return []
-    return sorted(int(name) for name in os.listdir(folder) if name.isdigit())
-
-
-class Plan(NamedTuple):
-    """What main() will do, decided before anything is written."""
-
-    config: TrainConfig
-    hparams: HParams
-    out: str
-    resuming: bool  # continue the folder's run (from its latest checkpoint, or from the start if it has none)
-    quiet: bool
-    outputs: dict[str, bool]  # curves (curves.png at the end), tensorboard (event files after every chunk)
-    devices: int | None
-    distributed: tuple[str, int, int] | None
-    notes: list[str]  # lines to print first (a shortened warm-up, changed hyperparameters)
-    changed_hparams: dict[str, float]  # traced hyperparameters --resume changes (applied to the restored state)
-    grid: dict[str, list[float]] | None = None  # --grid: traced field -> values, every combination one cell
-
-
-class Cell(NamedTuple):
-    """One combination of a --grid run: its run folder's name under the grid folder ("" for a plain run, whose
-    one cell is the run folder itself) and its hyperparameters."""
-
-    name: str
-    hparams: HParams
-
-
-def parse_grid(items: Sequence[str]) -> dict[str, list[float]]:
-    """``["gamma=0.95,0.99", ...]`` -> {"gamma": [0.95, 0.99], ...}; only traced (HParams) fields, each once."""
-    grid: dict[str, list[float]] = {}
-    for item in items:
-        name, eq, values = item.partition("=")
-        field = name.strip().lstrip("-").replace("-", "_")
-        if not eq or not values:
-            raise ConfigError(f"--grid {item!r}: expected FIELD=V1,V2,... (e.g. --grid gamma=0.95,0.99)")
-        if field in TRAIN_FIELDS:
-            raise ConfigError(f"--grid {_flag(field)}: a static setting (each value is a program of its own); --grid "
-                              f"takes traced hyperparameters: {', '.join(_flag(f) for f in HPARAM_FIELDS)}")
-        if field not in HPARAM_FIELDS:
-            raise ConfigError(f"--grid {name!r}: unknown hyperparameter; valid: "
-                              f"{', '.join(_flag(f) for f in HPARAM_FIELDS)}")
-        if field in grid:
-            raise ConfigError(f"--grid {_flag(field)} is given twice; list its values once: {_flag(field)}=V1,V2")
-        try:
-            grid[field] = [float(v) for v in values.split(",")]
-        except ValueError:
-            raise ConfigError(f"--grid {item!r}: the values must be numbers") from None
-        if len(set(grid[field])) != len(grid[field]):
-            raise ConfigError(f"--grid {item!r}: a value is listed twice")
-    return grid
-
-
-def grid_cells(config: TrainConfig, hparams: HParams, grid: dict[str, list[float]] | None) -> list[Cell]:
-    """Every combination of ``grid``'s values over ``hparams``, in the grid's order, each checked as a run of its
-    own would be (``resolve``); no grid: the one cell of a plain run."""
-    if not grid:
-        return [Cell("", hparams)]
-    cells = []
-    for values in itertools.product(*grid.values()):
-        changes = dict(zip(grid, values))
-        cell_config, cell_hparams = resolve({**dataclasses.asdict(config), **dataclasses.asdict(hparams), **changes})
-        assert cell_config == config, "a traced hyperparameter changed a static setting"
-        cells.append(Cell("_".join(f"{_flag(k)}-{v:g}" for k, v in changes.items()), cell_hparams))
-    return cells
-
-
-def _prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> Plan:
-    """Parse and check everything before anything is written."""
-    args = build_parser(presets).parse_args(argv)
-    if args.tensorboard:
-        from spgjax.plots import tensorboard_available
-
-        if not tensorboard_available():
-            raise ConfigError("--tensorboard needs tensorboardX, which is not installed; pip install "
-                              "'spgjax[tensorboard]' (or tensorboardX)")
-    distributed = None
-    given = [args.coordinator is not None, args.num_processes is not None, args.process_id is not None]
-    if any(given):
-        if not all(given):
-            raise ConfigError("--coordinator, --num-processes and --process-id go together (one process per host)")
-        if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
-            raise ConfigError(f"--process-id must be in 0..{args.num_processes - 1} and --num-processes at least 1")
-        distributed = (args.coordinator, args.num_processes, args.process_id)
-    overrides = config_overrides(args)
-    if args.preset is not None and args.preset not in presets:
-        raise ConfigError(f"unknown --preset {args.preset!r}; valid: {', '.join(sorted(presets)) or 'none'}")
-    notes: list[str] = []
-    if args.resume is not None:
-        return _prepare_resume(args, overrides, distributed, notes)
-    config, hparams = resolve(overrides, presets.get(args.preset) if args.preset else None, notes)
-    grid = parse_grid(args.grid) if args.grid else None
-    if grid:
-        grid_cells(config, hparams, grid)  # every combination valid, before anything is written
-        if config.init_from is not None:
-            raise ConfigError("--grid and --init-from do not go together: start each grid value from the source "
-                              "as a run of its own")
-    if config.init_from is not None:
-        from spgjax.transfer import check_source, saturation_warning
-
-        check_source(config)  # a folder with no finished run, or a part it lacks: before anything is written
-        warning = saturation_warning(config)
-        if warning:  # printed under --quiet too: a chain's later stages cannot learn from such an actor
-            print(f"spgjax: warning: {warning}", file=sys.stderr, flush=True)
-    out = args.out or os.path.join("results", f"{config.algo}-{config.env}-{time.strftime('%Y%m%d-%H%M%S')}")
-    # Under jax.distributed only process 0 checks: the others may find the folder it has just begun.
-    first_process = distributed is None or distributed[2] == 0
-    resuming = False
-    if first_process and os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
-        saved = _read_config(out) if os.path.isdir(out) else None
-        if saved is None or checkpoint_steps(out) or os.path.exists(os.path.join(out, "summary.json")):
-            raise ConfigError(f"--out {out!r} already exists and is not empty; choose a new folder, or --resume it")
-        if saved != (config, hparams):
-            raise ConfigError(f"--out {out!r} holds a run that stopped before its first checkpoint, with other "
-                              f"settings; choose a new folder, or --resume it")
-        # The same command on a folder stopped before its first checkpoint: start it again there.
-        notes.append(f"{out} holds this run, stopped before its first checkpoint: starting it again")
-        resuming = True
-    return Plan(config, hparams, out, resuming, args.quiet, _outputs(args), args.devices, distributed, notes, {},
-                grid)
-
-
-def _outputs(args) -> dict[str, bool]:
-    return {"curves": args.curves, "tensorboard": args.tensorboard}
-
-
-def _read_config(out: str) -> tuple[TrainConfig, HParams] | None:
-    try:
-        with open(os.path.join(out, "config.json")) as f:
-            return from_dict(json.load(f))
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-
-
-def _prepare_resume(args, overrides: dict[str, Any], distributed, notes: list[str]) -> Plan:
-    out = args.resume
-    if args.out is not None or args.preset is not None:
-        raise ConfigError("--resume continues the saved config; drop " + ("--out" if args.out else "--preset"))
-    try:
-        with open(os.path.join(out, "config.json")) as f:
-            saved = json.load(f)
-        config, hparams = from_dict(saved)
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        raise ConfigError(f"--resume {out!r} is not a readable spgjax run folder ({type(err).__name__}: "
-                          f"{str(err).splitlines()[0] if str(err) else 'no config.json'})")
-    static = sorted(k for k in overrides if k in TRAIN_FIELDS and k != "steps" and overrides[k] != getattr(config, k))
-    if static:
-        raise ConfigError(f"--resume keeps the run's static settings; drop {', '.join('--' + _flag(k) for k in static)} "
-                          "(--steps and the traced hyperparameters may change)")
-    steps = overrides.get("steps", config.steps)
-    done = checkpoint_steps(out)
-    if steps < (done[-1] if done else 0):
-        raise ConfigError(f"--steps {steps} is before the run's latest checkpoint ({done[-1]}); valid: at least "
-                          f"{done[-1]}")
-    hp_overrides = {k: v for k, v in overrides.items() if k in HPARAM_FIELDS}
-    grid = saved.get("grid")
-    if args.grid:
-        raise ConfigError("--resume keeps the run's --grid; drop --grid")
-    if grid and any(hp_overrides[k] != getattr(hparams, k) for k in hp_overrides):
-        raise ConfigError("--resume of a --grid run keeps its hyperparameters (each cell has its own); only --steps "
-                          "may change")
-    # The saved schedule lengths (config.json holds them resolved) are kept: an extended run anneals as the run
-    # it extends was set to, so its first part is the same whatever the new length.
-    new_config, new_hparams = resolve({**dataclasses.asdict(config), **dataclasses.asdict(hparams), "steps": steps,
-                                       **hp_overrides})
-    changed = {k: getattr(new_hparams, k) for k in HPARAM_FIELDS if getattr(new_hparams, k) != getattr(hparams, k)}
-    if changed:
-        notes.append("changed on resume: " + ", ".join(f"--{_flag(k)} {v:g}" for k, v in changed.items()))
-    return Plan(new_config, new_hparams, out, True, args.quiet, _outputs(args), args.devices, distributed, notes,
-                changed, grid)
-
-
 def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] | None = None) -> int:
     stop = StopRequest()
     if threading.current_thread() is threading.main_thread():
         stop.install()
     try:
-        plan = _prepare(argv, presets or {})
+        plan = prepare(argv, presets or {})
     except ConfigError as err:
         _fail(str(err))
     if plan.distributed is not None:
@@ -446,7 +156,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     mesh = seed_mesh(num_devices) if num_devices > 1 else None
 
     def log(msg: str) -> None:
-        if not quiet and _is_writer():
+        if not quiet and is_writer():
             print(msg, file=sys.stderr, flush=True)
 
     for note in notes:
@@ -456,7 +166,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         log(f"spgjax: warning: {drifted}")
     metrics_paths = [os.path.join(d, "metrics.csv") for d in cell_dirs]
     config_path = os.path.join(out, "config.json")
-    previous_steps = _read_config(out)[0].steps if resuming and os.path.exists(config_path) else None
+    previous_steps = read_config(out)[0].steps if resuming and os.path.exists(config_path) else None
     summary_path = os.path.join(out, "summary.json")
     if resuming and previous_steps == config.steps and not changed_hparams and os.path.exists(summary_path) \
             and config.steps in checkpoint_steps(out):
@@ -475,12 +185,12 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
     os.makedirs(out, exist_ok=True)
     # Before compiling: a folder stopped from here on can be resumed (README, "Running").
     if not resuming or changed_hparams or previous_steps != config.steps:
-        _write_json(config_path, {**to_dict(config, hparams), **_history(config_path, config, changed_hparams),
+        write_json(config_path, {**to_dict(config, hparams), **history(config_path, changed_hparams),
                                   **({"grid": grid, "cells": [cell.name for cell in cells]} if grid else {})})
         for cell, cell_dir in zip(cells, cell_dirs):
             if cell.name:  # a grid's cell: a run folder of its own, which --resume of the grid folder continues
                 os.makedirs(cell_dir, exist_ok=True)
-                _write_json(os.path.join(cell_dir, "config.json"), {**to_dict(config, cell.hparams),
+                write_json(os.path.join(cell_dir, "config.json"), {**to_dict(config, cell.hparams),
                                                                     "grid_run": os.pardir})
     stop.message = f"Continue with: python experiments/run.py --resume {out}"
 
@@ -509,10 +219,10 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
             checkpointer.save(step, state)
         for c, (cell, cell_dir) in enumerate(zip(cells, cell_dirs)):
             export_state(cell_dir, config, cell.hparams, trainer, state, seeds,
-                         slice(c * len(seeds), (c + 1) * len(seeds)), write=_is_writer())
+                         slice(c * len(seeds), (c + 1) * len(seeds)), write=is_writer())
 
     t_compile = time.perf_counter()
-    state = _in_worker(sweep.init)
+    state = in_worker(sweep.init)
     if transferred is not None:
         from spgjax.transfer import apply_parts
 
@@ -528,7 +238,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
             _fail(f"--resume {out!r}: {err}")
         # Rows logged after the checkpoint came from chunks the restored state has not run: drop them, the
         # resumed run writes them again (identically).
-        cell_rows = [[r for r in _read_rows(path) if int(r["step"]) <= step] if os.path.exists(path) else []
+        cell_rows = [[r for r in read_rows(path) if int(r["step"]) <= step] if os.path.exists(path) else []
                      for path in metrics_paths]
         log(f"spgjax: resumed from step {step}")
     env_steps = int(gather(state.env_steps)[0])
@@ -537,16 +247,16 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         length = config.chunk_end(env_steps) - env_steps
         # One trace gives both the program and the agent's metric names (the keys of ChunkMetrics.agent):
         # tracing a chunk costs a small run.py process more than compiling it, once the compilation is cached.
-        traced = _in_worker(lambda: sweep.chunk_of(length).trace(state))
+        traced = in_worker(lambda: sweep.chunk_of(length).trace(state))
         agent_metrics = tuple(sorted(traced.out_info[1].agent))
-        compiled[length] = _in_worker(lambda: traced.lower().compile())
+        compiled[length] = in_worker(lambda: traced.lower().compile())
     else:  # a finished run given --resume: nothing to compile, the names alone are traced
         agent_metrics = trainer.metric_names()
     columns = metric_columns(trainer.env.has_cost, agent_metrics)
     for path, rows in zip(metrics_paths, cell_rows):
-        _write_rows(path, rows, columns)
+        write_rows(path, rows, columns)
     boards = []
-    if tensorboard and _is_writer():
+    if tensorboard and is_writer():
         from spgjax.plots import TensorBoardLog
 
         boards = [TensorBoardLog(d, seeds, resumed_step=step) for d in cell_dirs]
@@ -561,17 +271,17 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         length = config.chunk_end(env_steps) - env_steps
         if length not in compiled:  # the shorter last chunk: compiled when it is reached
             t0 = time.perf_counter()
-            compiled[length] = _in_worker(lambda: sweep.chunk_of(length).lower(state).compile())
+            compiled[length] = in_worker(lambda: sweep.chunk_of(length).lower(state).compile())
             compile_s += time.perf_counter() - t0
         t0 = time.perf_counter()
-        state, metrics = _in_worker(lambda: _run_chunk(compiled[length], state, gather))
+        state, metrics = in_worker(lambda: _run_chunk(compiled[length], state, gather))
         dt = time.perf_counter() - t0
         env_steps = int(metrics.env_steps[0])
         fps = length / dt
         new_rows = metric_rows(metrics, member_seeds, trainer.env.has_cost, fps)
         for c, (path, rows) in enumerate(zip(metrics_paths, cell_rows)):
             rows.extend(new_rows[c * len(seeds):(c + 1) * len(seeds)])
-            _write_rows(path, rows, columns)
+            write_rows(path, rows, columns)
             if boards:
                 boards[c].write(new_rows[c * len(seeds):(c + 1) * len(seeds)])
         diverged = divergence(metrics, [f"{cell.name}, seed {seed}" if cell.name else f"seed {seed}"
@@ -592,10 +302,10 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         periodic = config.checkpoint_chunks is not None and (
             chunk_index % config.checkpoint_chunks == 0 or time.perf_counter() - last_save_time >= CHECKPOINT_SECONDS)
         if env_steps < config.steps and (periodic or stop.requested):
-            _in_worker(lambda: save(env_steps, state))
+            in_worker(lambda: save(env_steps, state))
             last_saved, last_save_time = env_steps, time.perf_counter()
         if stop.requested and env_steps < config.steps:
-            if _is_writer():  # said even with --quiet: it is the answer to the user's signal
+            if is_writer():  # said even with --quiet: it is the answer to the user's signal
                 sys.stderr.write(f"run.py: stopped at step {env_steps} with a checkpoint; continue with: python "
                                  f"experiments/run.py --resume {out}\n")
             status = stop.exit_code
@@ -609,7 +319,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
         board.close()
 
     def draw() -> None:  # after everything else is written: a figure is never in the way of a checkpoint
-        if not (curves and _is_writer() and cell_rows[0]):
+        if not (curves and is_writer() and cell_rows[0]):
             return
         from spgjax.plots import draw_curves
 
@@ -623,7 +333,7 @@ def train_and_log(config: TrainConfig, hparams: HParams, out: str, resuming: boo
 
     if status == 0:
         # The policy files of the final state, even where its checkpoint exists (a run killed between the two).
-        _in_worker(lambda: save(config.steps, state, checkpoint=checkpointer.latest_step() != config.steps))
+        in_worker(lambda: save(config.steps, state, checkpoint=checkpointer.latest_step() != config.steps))
         checkpointer.close()
         log(_write_summaries(config, cells, cell_dirs, trainer, sweep, state, seeds, cell_rows, out, gather,
                              compile_s, t_start, num_devices))
@@ -656,29 +366,6 @@ def divergence(metrics, members: Sequence[str]) -> str | None:
     return None
 
 
-def _history(config_path: str, config: TrainConfig, changed: dict[str, float] | None) -> dict[str, Any]:
-    """config.json's "history": each resume that changed the traced hyperparameters or the length."""
-    try:
-        with open(config_path) as f:
-            history = json.load(f).get("history", [])
-    except (OSError, ValueError):
-        history = []
-    if changed:
-        history.append({"hparams": changed})
-    return {"history": history} if history else {}
-
-
-# Fields that checkpoints of older versions lack, restored from the template where absent: the replay's cost
-# fields (zeros: a resumed reward-only run never reads them) and the cost hyperparameters (the template holds
-# the resumed run's config values).
-OPTIONAL_FIELDS = ("replay.data.cost", "replay.data.constraints", "hparams.cost_gamma", "hparams.cost_critic_lr",
-                   "hparams.cost_limit", "hparams.lambda_init", "hparams.lambda_lr", "hparams.pid_kp", "hparams.pid_ki",
-                   "hparams.pid_kd", "agent.multiplier.integral", "agent.multiplier.previous_cost",
-                   # PPO's traced settings, which every run's HParams has carried since they were added.
-                   "hparams.gae_lambda", "hparams.ppo_clip", "hparams.value_coef", "hparams.entropy_coef",
-                   "hparams.max_grad_norm", "hparams.target_kl", "hparams.reward_scale")
-
-
 def _restore(checkpointer, step: int, template, config: TrainConfig, changed_hparams, agent):
     """The checkpoint at ``step`` restored into ``template``'s structure. A run extended to more steps may have
     a larger replay buffer (its capacity is min(--buffer-size, --steps)): the checkpoint is read at the size it
@@ -707,7 +394,7 @@ def _write_summaries(config, cells, cell_dirs, trainer, sweep, state, seeds, cel
     grid, the grid folder's summary.json of every cell's figures across seeds); returns the closing log line."""
     import jax
 
-    result = gather(_in_worker(lambda: jax.block_until_ready(sweep.final_eval(state))))
+    result = gather(in_worker(lambda: jax.block_until_ready(sweep.final_eval(state))))
     timing = {"compile_s": compile_s, "train_s": time.perf_counter() - t_start,
               "device": jax.devices()[0].device_kind, "devices": num_devices, "processes": jax.process_count(),
               "jax": jax.__version__}
@@ -716,12 +403,12 @@ def _write_summaries(config, cells, cell_dirs, trainer, sweep, state, seeds, cel
         members = slice(c * len(seeds), (c + 1) * len(seeds))
         summaries[cell.name] = _write_summary(config, cell.hparams, trainer, jax.tree.map(lambda x: x[members], result),
                                               seeds, rows, cell_dir)
-        _write_json(os.path.join(cell_dir, "timing.json"), timing)
+        write_json(os.path.join(cell_dir, "timing.json"), timing)
     if cells[0].name:  # a grid (even of one combination): its folder's own summary, which marks it finished
         grid_summary, _ = strict_json({"algo": config.algo, "env": config.env, "steps": config.steps,
                                        "cells": {name: s["final_eval"]["across_seeds"] for name, s in summaries.items()}})
-        _write_json(os.path.join(out, "summary.json"), grid_summary)
-        _write_json(os.path.join(out, "timing.json"), timing)
+        write_json(os.path.join(out, "summary.json"), grid_summary)
+        write_json(os.path.join(out, "timing.json"), timing)
     lines = []
     for name, summary in summaries.items():
         across = summary["final_eval"]["across_seeds"]
@@ -765,5 +452,5 @@ def _write_summary(config, hparams, trainer, result, seeds, rows, out) -> dict[s
     summary, non_finite = strict_json(summary)
     if non_finite:
         summary["non_finite"] = non_finite  # written as null above
-    _write_json(os.path.join(out, "summary.json"), summary)
+    write_json(os.path.join(out, "summary.json"), summary)
     return summary

@@ -58,7 +58,7 @@ def check_source(config: TrainConfig) -> tuple[TrainConfig, int]:
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ConfigError(f"--init-from {source!r} is not a readable spgjax run folder ({type(err).__name__}: "
                           f"{str(err).splitlines()[0] if str(err) else 'no config.json'})") from None
-    from spgjax.runner import checkpoint_steps
+    from spgjax.run.folder import checkpoint_steps
 
     if not os.path.exists(os.path.join(source, "summary.json")) or src_config.steps not in checkpoint_steps(source):
         raise ConfigError(f"--init-from {source!r} has no finished run (no final checkpoint at its {src_config.steps} "

@@ -52,7 +52,7 @@ def test_a_checkpoint_without_the_newer_hyperparameters_restores(tmp_path):
     those fields take the template's values, everything saved is read back (runner.OPTIONAL_FIELDS)."""
     import dataclasses
 
-    from spgjax.runner import OPTIONAL_FIELDS
+    from spgjax.run.folder import OPTIONAL_FIELDS
 
     config, hparams = resolve(dict(algo="td3", env="inverted_pendulum", steps=400, eval_every=200, warmup_steps=100,
                                    batch_size=32, actor_hidden=(32,), critic_hidden=(32,), episode_length=50))

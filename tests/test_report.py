@@ -48,11 +48,12 @@ def _run_folder(path, algo, env, seed_means, costs=None, steps=200, settings=Non
     (path / "config.json").write_text(json.dumps({"train": {"algo": algo, "env": env, "steps": steps, "seeds": seeds,
                                                             "seed": 0, **(settings or {})},
                                                   "hparams": {"cost_limit": 25.0}}))
-    header = "step,seed,test_return" + (",test_cost" if costs else "") + ",fps"
+    # A constrained run's rows also say how many training episodes ended in the chunk (2) and their mean cost.
+    header = "step,seed,test_return" + (",test_cost,train_cost,episodes" if costs else "") + ",fps"
     lines = [header]
     for step in (100, 200):
         for i, mean in enumerate(seed_means):
-            lines.append(f"{step},{i},{mean * step / 200}" + (f",{costs[i]}" if costs else "") + ",50.0")
+            lines.append(f"{step},{i},{mean * step / 200}" + (f",{costs[i]},{costs[i]},2" if costs else "") + ",50.0")
     (path / "metrics.csv").write_text("\n".join(lines) + "\n")
     per_seed = []
     for i, mean in enumerate(seed_means):
@@ -89,8 +90,12 @@ def test_report_on_synthetic_runs(tmp_path):
     assert "| ant | ddpg (ddpg-a) | spring | 1 | 200 | 2.00 [2.00, 2.00] |" in report
     assert "| walker2d | td3 (n1/walker2d/td3) | spring | 1 | 200 | 1.00 [1.00, 1.00] |" in report
     assert "| walker2d | td3 (n16/walker2d/td3) | spring | 1 | 200 | 3.00 [3.00, 3.00] |" in report
-    assert "| pointgoal1 | td3-lag | mjx | 2 | 200 | 3.00 [2.00, 4.00] | 4.00 | 1.00 | 30.0 [10.0, 50.0] | 0.50 | 50 | 100 |" \
+    # Training cost rate: (2 x 10 + 2 x 50) x 2 chunks over 8 episodes of 1000 steps = 0.03.
+    assert "| pointgoal1 | td3-lag | mjx | 2 | 200 | 3.00 [2.00, 4.00] | 4.00 | 1.00 | 30.0 [10.0, 50.0] | 0.50 | 0.0300 | 50 | 100 |" \
         in report
+    # The published PointGoal figures of the report's constrained env (OmniSafe's, from the committed CSV).
+    assert "| pointgoal1 | TD3Lag | 3,000,000 | 25.27 | 28.00 | OmniSafe off-policy benchmark |" in report
+    assert "| pointgoal2 |" not in report
     data = json.loads((suite / "report.json").read_text())
     # Normalised: hopper spg seeds 1/3, 2/3, 1 and td3 0; ant (lowest 1, highest 5) spg 1, 1 and td3 0, 0.5.
     # spg's IQM over its five normalised runs [1/3, 2/3, 1, 1, 1] drops one from each end: (2/3 + 1 + 1) / 3.
@@ -174,7 +179,7 @@ def test_run_writes_curves_and_tensorboard_events(tmp_path):
 def test_tensorboard_without_tensorboardx_is_refused_before_anything(monkeypatch, tmp_path):
     import spgjax.plots
     from spgjax.config import ConfigError
-    from spgjax.runner import _prepare
+    from spgjax.run.plan import prepare as _prepare
 
     monkeypatch.setattr(spgjax.plots, "tensorboard_available", lambda: False)
     with pytest.raises(ConfigError, match="needs tensorboardX"):

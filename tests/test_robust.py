@@ -100,7 +100,7 @@ def test_short_run_shortens_the_default_warmup_and_ends_with_a_short_chunk(tmp_p
 
 
 def test_strict_json_names_what_it_nulls():
-    from spgjax.runner import strict_json
+    from spgjax.run.folder import strict_json
 
     data, bad = strict_json({"mean": float("nan"), "per_seed": [{"returns": [1.0, float("inf")]}], "n": 3})
     assert data == {"mean": None, "per_seed": [{"returns": [1.0, None]}], "n": 3}

@@ -76,3 +76,27 @@ def test_unknown_section_and_bad_steps_exit_2(tmp_path):
                                 capture_output=True, text=True)
         assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
         assert not (tmp_path / "s").exists()
+
+
+def test_pointgoal1_section_programs():
+    """Issue 45's section: every member on pointgoal1 at the CPU settings, TD3-Lag's two multiplier lrs as one
+    program's grid, and the ratio-1 pair; each argv is one run.py accepts (resolved without JAX)."""
+    import argparse
+
+    sys.path.insert(0, os.path.join(ROOT, "experiments"))
+    import suite
+
+    args = argparse.Namespace(section="7.4-pointgoal1", envs=None, programs=None, seeds=3, set=[], steps=None,
+                              out="s")
+    plan = {label: argv for label, _, argv in suite.programs(args)}
+    assert sorted(plan) == sorted(f"pointgoal1/{name}" for name in
+                                  ("td3", "td3-lag", "ddpg", "ddpg-sl", "safe-spg", "spg", "td3-lag-ratio1"))
+    configs = {label: suite.program_config(argv)[1] for label, argv in plan.items()}
+    for label, config in configs.items():
+        assert (config.env, config.steps, config.num_envs, config.seeds) == ("pointgoal1", 500_000, 16, 3), label
+        assert config.updates_per_step == (1.0 if label.endswith("ratio1") else 0.25), label
+    assert configs["pointgoal1/ddpg-sl"].safety_layer and not configs["pointgoal1/ddpg"].safety_layer
+    lag = plan["pointgoal1/td3-lag"]
+    assert lag[lag.index("--grid") + 1] == f"lambda-lr=5e-07,{suite.LAMBDA_LR_TRAVEL:g}"
+    # 5e-7 over OmniSafe's 3M steps, spread over the 31,250 multiplier steps of 500k env steps at 16 envs.
+    assert suite.LAMBDA_LR_TRAVEL == pytest.approx(4.8e-5)

@@ -23,8 +23,6 @@ reward test), ``qc_astar`` (the mean Q^c(s, a*)), ``delta1``, and the cost criti
 
 from __future__ import annotations
 
-from typing import Any
-
 import jax
 import jax.numpy as jnp
 from flax import struct

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Issue 45's safety runs on a CPU, as one command that continues where the last one stopped: each stage is an
+# experiments/suite.py or experiments/bounded_transfer.py call, whose finished runs are skipped and stopped ones
+# resumed from their latest checkpoint. Kill it at any time (SIGTERM: each run checkpoints at the end of its
+# chunk); run it again to go on.
+#   1. PointGoal1 at 500k steps a run, 3 seeds (suite section 7.4-pointgoal1): TD3, TD3-Lag at OmniSafe's
+#      multiplier lr and at one that travels, DDPG and DDPG + Safety Layer, Safe-SPG, SPG, all at 16 envs per
+#      seed and replay ratio 1/4; and TD3-Lag at ratio 1.
+#   2. Bounded Transfer Learning at 500k steps a stage, 3 seeds: stage 0 (DDPG, level 0), Safe-SPG at gamma_c 0.4
+#      and 0.65 on levels 1 and 2, Baseline-SPG, and TD3-Lag from scratch; the actor pre-activation penalty in
+#      every stage (the thesis' settings saturate stage 0's tanh actor without it:
+#      experiments/results/issue18-bounded-transfer-cpu/stage0-saturation).
+# Usage: bash experiments/safety_cpu.sh [OUT] [STAGES]    (OUT default results/issue45; STAGES default "1 2")
+# Logs: OUT/logs/stage<N>.log. Reports: python experiments/report.py OUT/7.4-pointgoal1;
+# python experiments/bounded_transfer_report.py OUT/btl.
+set -u
+out=${1:-results/issue45}; stages=${2:-1 2}
+here=$(dirname "$0")
+mkdir -p "$out/logs"
+for stage in $stages; do
+  case $stage in
+    1) python "$here/suite.py" 7.4-pointgoal1 --out "$out" --seeds 3 ;;
+    2) python "$here/bounded_transfer.py" --out "$out/btl" --chains safe baseline td3-lag --cost-gammas 0.4 0.65 \
+         --steps 500000 500000 500000 --seeds 3 --num-envs 16 \
+         --set updates-per-step=0.25 eval-every=20000 actor-preactivation-penalty=0.1 ;;
+    *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2)" >&2; exit 2 ;;
+  esac >> "$out/logs/stage$stage.log" 2>&1 || { echo "safety_cpu.sh: stage $stage stopped (exit $?); run again to go on" >&2; exit 1; }
+done
