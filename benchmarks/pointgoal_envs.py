@@ -28,8 +28,9 @@ from common import run_meta, write_results  # noqa: E402
 from spgjax.envs import make_env  # noqa: E402
 
 
-def measure(level: int, num_envs: int, scan_steps: int, min_seconds: float, **env_kwargs) -> dict:
-    env = make_env(f"pointgoal{level}", "mjx", 1000, **env_kwargs)
+def random_rollout(env, num_envs: int, scan_steps: int):
+    """A jitted ``(state, key) -> (state, summed reward, summed cost)``: ``scan_steps`` vector steps of uniform
+    random actions through ``env`` (a VecEnv), auto-reset included."""
 
     @jax.jit
     def rollout(state, key):
@@ -41,6 +42,13 @@ def measure(level: int, num_envs: int, scan_steps: int, min_seconds: float, **en
 
         state, (rewards, costs) = jax.lax.scan(body, state, jax.random.split(key, scan_steps))
         return state, rewards.sum(), costs.sum()
+
+    return rollout
+
+
+def measure(level: int, num_envs: int, scan_steps: int, min_seconds: float, **env_kwargs) -> dict:
+    env = make_env(f"pointgoal{level}", "mjx", 1000, **env_kwargs)
+    rollout = random_rollout(env, num_envs, scan_steps)
 
     t0 = time.perf_counter()
     # Jitted, so that the state's arrays are of the kind a jitted call returns: an eager state would make the

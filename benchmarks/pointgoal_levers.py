@@ -27,32 +27,22 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import jax  # noqa: E402
 from common import run_meta, write_results  # noqa: E402
+from pointgoal_envs import random_rollout  # noqa: E402
 
 from spgjax.envs import make_env  # noqa: E402
 
 
 def compiled_rollout(level: int, num_envs: int, scan_steps: int, overrides: dict):
-    """(reset state, call, compile seconds): ``call(state, key) -> (state, cost)`` runs ``scan_steps`` vector
-    steps. The seconds are the first reset and call, compilation included, and a second reset's compile (a jit of
-    its own: the timed calls start from that reset's state)."""
+    """(reset state, call, compile seconds): ``call(state, key) -> (state, reward, cost)`` runs ``scan_steps`` vector
+    steps. The seconds are the reset and the first call, compilation included (the committed 2026-12-21 figures
+    also include a second compile of the reset, which this no longer does)."""
     env = make_env(f"pointgoal{level}", "mjx", 1000, **overrides)
-
-    @jax.jit
-    def rollout(state, key):
-        def body(state, k):
-            action_key, reset_key = jax.random.split(k)
-            action = jax.random.uniform(action_key, (num_envs, 2), minval=-1.0, maxval=1.0)
-            state, out = env.step(state, action, reset_key)
-            return state, out.cost.sum()
-
-        state, costs = jax.lax.scan(body, state, jax.random.split(key, scan_steps))
-        return state, costs.sum()
-
+    rollout = random_rollout(env, num_envs, scan_steps)
     t0 = time.perf_counter()
-    state = jax.jit(env.reset, static_argnums=1)(jax.random.key(0), num_envs)
-    state, cost = rollout(state, jax.random.key(1))
+    start = jax.jit(env.reset, static_argnums=1)(jax.random.key(0), num_envs)  # not donated: every round reuses it
+    _, _, cost = rollout(start, jax.random.key(1))
     jax.block_until_ready(cost)
-    return jax.jit(env.reset, static_argnums=1)(jax.random.key(0), num_envs), rollout, time.perf_counter() - t0
+    return start, rollout, time.perf_counter() - t0
 
 
 def main() -> None:
@@ -88,7 +78,7 @@ def main() -> None:
             for name in names[r % len(names):] + names[: r % len(names)]:
                 state, call, _ = built[name]
                 t0 = time.perf_counter()
-                _, cost = call(state, jax.random.key(100 + r))
+                _, _, cost = call(state, jax.random.key(100 + r))
                 jax.block_until_ready(cost)
                 seconds[name].append(time.perf_counter() - t0)
         steps = args.scan_steps * args.num_envs
