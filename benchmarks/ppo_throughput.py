@@ -43,7 +43,7 @@ from spgjax.config import resolve, resolve_backend  # noqa: E402
 
 
 def spgjax_sps(env: str, num_envs: int, args) -> dict:
-    from spgjax.training.onpolicy import make_train
+    from spgjax import make_train
 
     rollout = num_envs * args.unroll_length
     config, hparams = resolve(dict(algo="ppo", env=env, num_envs=num_envs, unroll_length=args.unroll_length,

@@ -39,7 +39,7 @@ from spgjax.agents.offpolicy import batched_search, init_agent, make_spec, make_
 from spgjax.networks import make_networks  # noqa: E402
 from spgjax.replay import Transition  # noqa: E402
 from spgjax.search import search_rounds  # noqa: E402
-from spgjax.training.offpolicy import hparams_to_arrays  # noqa: E402
+from spgjax.training.base import hparams_to_arrays  # noqa: E402
 
 OBS_SIZE, ACTION_SIZE = 18, 6  # brax halfcheetah
 # name -> (algo, search mode, unrolled search rounds, the search alone)

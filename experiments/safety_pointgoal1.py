@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     import numpy as np
 
     from spgjax.config import resolve
-    from spgjax.training.offpolicy import make_train
+    from spgjax import make_train
 
     group = GROUPS[args.group]
     extra = {}

@@ -234,7 +234,7 @@ def dry_run(plan) -> int:
     from spgjax.config import ConfigError
     from spgjax.envs import make_env
     from spgjax.run.plan import parse_grid
-    from spgjax.runner import replay_bytes
+    from spgjax.replay import replay_bytes
 
     total, allocations, sizes = 0.0, [], {}
     for label, folder, argv in plan:

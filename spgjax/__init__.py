@@ -14,8 +14,8 @@ from spgjax.config import ConfigError, HParams, TrainConfig, resolve
 __all__ = ["ConfigError", "HParams", "TrainConfig", "TrainState", "Trainer", "load_policy", "make_train", "resolve"]
 __version__ = "0.1.0"
 
-_LAZY = {"make_train": "spgjax.training.offpolicy", "TrainState": "spgjax.training.offpolicy",
-         "Trainer": "spgjax.training.offpolicy", "load_policy": "spgjax.policy"}
+_LAZY = {"make_train": "spgjax.build", "TrainState": "spgjax.training.offpolicy", "Trainer": "spgjax.training.base",
+         "load_policy": "spgjax.policy"}
 
 
 def __getattr__(name: str) -> Any:

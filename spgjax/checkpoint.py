@@ -49,6 +49,12 @@ def _fill_empty(tree: Any) -> Any:
     return jax.tree.map(lambda x: np.zeros((), x.dtype) if _is_empty(x) else x, tree)
 
 
+def state_bytes(state: Any) -> int:
+    """The bytes of ``state``'s arrays (keys as their data): about what a checkpoint of it takes on disk."""
+    return int(sum(np.prod(x.shape, dtype=np.int64) * np.dtype(x.dtype).itemsize
+                   for x in jax.tree.leaves(_keys_to_data(state))))
+
+
 class Checkpointer:
     """Saves and restores a state pytree under ``directory`` by step; keeps the newest ``max_to_keep``."""
 
@@ -56,17 +62,46 @@ class Checkpointer:
         ocp = _orbax()
         self._ocp = ocp
         self._directory = os.path.abspath(directory)
+        self.directory = directory
         self._manager = ocp.CheckpointManager(
             os.path.abspath(directory), options=ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True))
 
     def save(self, step: int, state: Any) -> None:
         # Synchronous: a checkpoint on disk is complete before training goes on (orbax writes to a temporary
         # folder and renames it, so a kill mid-save leaves the previous checkpoint as the latest).
-        self._manager.save(int(step), args=self._ocp.args.StandardSave(_fill_empty(_keys_to_data(state))))
-        self._manager.wait_until_finished()
+        try:
+            self._manager.save(int(step), args=self._ocp.args.StandardSave(_fill_empty(_keys_to_data(state))))
+            self._manager.wait_until_finished()
+        except BaseException:
+            self.discard_partial()  # a save that failed (a full disk) leaves only the complete checkpoints
+            raise
 
     def latest_step(self) -> int | None:
         return self._manager.latest_step()
+
+    def discard_partial(self) -> None:
+        """Remove what a save that failed left (orbax's temporary folders): only complete checkpoints remain."""
+        import shutil
+
+        for name in os.listdir(self._directory):
+            if not name.isdigit() and "tmp" in name:
+                shutil.rmtree(os.path.join(self._directory, name), ignore_errors=True)
+        self._manager.reload()
+
+    def all_steps(self) -> list[int]:
+        return sorted(self._manager.all_steps())
+
+    def set_aside(self, step: int) -> str:
+        """Checkpoint ``step``'s folder renamed out of the manager's sight (``N.unreadable``; kept, not deleted), as
+        for one that cannot be restored. Returns its new path."""
+        folder = os.path.join(self._directory, str(int(step)))
+        target, n = folder + ".unreadable", 1
+        while os.path.exists(target):
+            n += 1
+            target = f"{folder}.unreadable-{n}"
+        os.replace(folder, target)
+        self._manager.reload()
+        return target
 
     def restore(self, like: Any, step: int | None = None, optional: Sequence[str] = ()) -> Any:
         """Restore into the structure, shapes and dtypes of ``like`` (a state or its ``jax.eval_shape``).

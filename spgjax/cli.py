@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import functools
 import inspect
 import sys
 import textwrap
@@ -15,7 +16,8 @@ import types
 import typing
 from typing import Any
 
-from spgjax.config import ALGO_DEFAULTS, BACKENDS, COST_SIGNALS, ENV_DEFAULTS, ENVS, HParams, TrainConfig
+from spgjax.config import (ALGO_DEFAULTS, BACKENDS, COST_SIGNALS, ENV_DEFAULTS, ENVS, HParams, TrainConfig,
+                           one_line)
 from spgjax.registry import ALGORITHMS
 
 # Fields whose valid values are listed in --help (the Literal fields list theirs in the metavar).
@@ -25,6 +27,12 @@ CHOICES = {"env": ENVS, "backend": BACKENDS, "cost_signal": COST_SIGNALS,
 
 def field_docs(cls: type) -> dict[str, str]:
     """The docstring written under each field of a dataclass (``x: int = 1`` then ``\"\"\"doc\"\"\"``)."""
+    return dict(_field_docs(cls))
+
+
+@functools.cache
+def _field_docs(cls: type) -> dict[str, str]:
+    # Read once per class: parsing the module's source is most of build_parser's time (about 25 ms a class).
     tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body
     docs = {}
@@ -36,10 +44,11 @@ def field_docs(cls: type) -> dict[str, str]:
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse, except that an error is one line (no usage block) with exit status 2."""
+    """argparse, except that an error is one line (no usage block) with exit status 2: a line break in the
+    message (argparse quotes an unrecognised argument as given) is escaped."""
 
     def error(self, message: str) -> typing.NoReturn:
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.stderr.write(f"{self.prog}: error: {one_line(message)}\n")
         raise SystemExit(2)
 
 

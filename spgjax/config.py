@@ -17,14 +17,14 @@ import dataclasses
 import math
 from typing import Any, Literal
 
-from spgjax.registry import ALGORITHMS, ALGOS, REGISTRY, defaults_for
+from spgjax.registry import ALGORITHMS, ALGOS, PART_NAMES, REGISTRY, defaults_for
 
 # Kept here (not derived from brax's registry) so that bad input is rejected without importing brax.
 BRAX_ENVS: tuple[str, ...] = (
     "halfcheetah", "hopper", "walker2d", "ant", "humanoid", "reacher", "swimmer", "inverted_pendulum",
     "inverted_double_pendulum", "pusher", "humanoidstandup",
 )
-# spgjax's own constrained tasks (spgjax/envs/pointgoal.py), registered with brax when spgjax is imported.
+# spgjax's own constrained tasks (spgjax/envs/pointgoal.py), registered with brax when spgjax.envs is imported.
 POINTGOAL_ENVS: tuple[str, ...] = ("pointgoal0", "pointgoal1", "pointgoal2")
 # Gymnasium's MuJoCo v5 tasks on MJX, built from Gymnasium's own XML files (spgjax/envs/mujoco_v5.py): the physics,
 # observations, rewards and terminations of published Gym/Gymnasium figures, where brax's envs of the same names
@@ -55,8 +55,65 @@ COST_TESTS: tuple[str, ...] = ("relative", "threshold", "literal")  # Safe-SPG's
 SAFE_OBJECTIVES: tuple[str, ...] = ("dpg", "spg", "spgr")
 
 
+# The characters that end a line for str.splitlines (and so for whoever reads stderr line by line).
+LINE_BREAKS = "\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"
+
+
+def one_line(text: str) -> str:
+    """``text`` with each line break (LINE_BREAKS) written as its escape (``\\n``, ``\\u2028``): a message that
+    quotes a value as the user gave it stays one line."""
+    return text.translate({ord(c): c.encode("unicode_escape").decode("ascii") for c in LINE_BREAKS})
+
+
 class ConfigError(ValueError):
-    """A setting that cannot be run. The message is one line naming the value and the valid ones."""
+    """A setting that cannot be run. The message is one line naming the value and the valid ones (a line break in
+    a quoted value is escaped: ``one_line``)."""
+
+    def __str__(self) -> str:
+        return one_line(super().__str__())
+
+
+# Bounds of the numeric settings, from what the compiled program holds them in (TrainConfig.check_ranges,
+# validate_hparams). The loops count environment steps and gradient updates in int32 (training/offpolicy.py and
+# training/onpolicy.py's env_steps, the agents' num_updates), and an int setting that enters the program is an
+# int32 constant there (jax without x64): --steps 1e30 would overflow the counter; 2**31 - 1 steps is 2.1 billion.
+INT32_MAX = 2**31 - 1
+# The PRNG seeds are uint32 (sharding.py's np.asarray(seeds, np.uint32), then jax.random.key): the seeds
+# --seed .. --seed + --seeds - 1 must all fit.
+UINT32_MAX = 2**32 - 1
+# Float settings enter the program as float32: a value beyond its range is inf there, and a nonzero one below its
+# smallest normal number is flushed to 0 (XLA's CPU and GPU backends flush subnormals).
+FLOAT32_MAX = 3.4028234663852886e38
+FLOAT32_TINY = 1.1754943508222875e-38
+# Int settings that the program never holds as they are: the replay capacity is min(--buffer-size, --steps).
+UNBOUNDED_INTS = ("buffer_size",)
+
+
+def shown(value: int) -> str:
+    """An int as a message shows it: as it is up to 16 digits, else as ``1.000e+30`` (``--steps 1e30`` arrives as
+    1000000000000000019884624838656; a 4000-digit argument would fill the line)."""
+    digits = str(abs(value))
+    if len(digits) <= 16:
+        return str(value)
+    return f"{'-' if value < 0 else ''}{digits[0]}.{digits[1:4]}e+{len(digits) - 1}"
+
+
+def check_number(flag: str, value: Any) -> None:
+    """ConfigError unless ``value`` (an int or float setting, as given) fits what the program holds it in:
+    ints in int32, floats finite float32 (0, or at least its smallest normal number in magnitude)."""
+    if isinstance(value, bool) or value is None:
+        return
+    if isinstance(value, int):
+        if abs(value) > INT32_MAX:
+            raise ConfigError(f"--{flag} {shown(value)} is out of range; valid: at most {INT32_MAX} in magnitude "
+                              "(the compiled program holds it, and counts steps and updates, in int32)")
+    elif isinstance(value, float):
+        if not math.isfinite(value) or abs(value) > FLOAT32_MAX:
+            raise ConfigError(f"--{flag} {value!r} is out of range; valid: a finite number of at most "
+                              f"{FLOAT32_MAX:.4g} in magnitude (the compiled program holds it in float32)")
+        if value and abs(value) < FLOAT32_TINY:
+            raise ConfigError(f"--{flag} {value!r} is 0 in float32, which the compiled program holds it in; valid: "
+                              f"0, or at least {FLOAT32_TINY:.4g} in magnitude")
 
 
 def resolve_backend(env: str, backend: str) -> str:
@@ -200,7 +257,7 @@ class TrainConfig:
     search_rounds: int = 2
     """SPG chunked search: number of rounds K (M must be a multiple of K)."""
     search_unroll: bool = True
-    """SPG search: unroll its rounds into straight-line code (same results to float rounding; on an H100 it cut the SPG update at M = 8 from 272 to 217 us at batch 64, benchmarks/RESULTS.md; --no-search-unroll keeps the rolled loop)."""
+    """SPG search: unroll its rounds into straight-line code, which makes the update faster with the same results to float rounding (benchmarks/RESULTS.md); --no-search-unroll keeps XLA's rolled loop, which compiles a little faster for large M."""
     search_critic: Literal["q1", "min"] = "q1"
     """SPG search with twin critics: score candidates by Q1 or by min(Q1, Q2)."""
     spgr_normalizer: Literal["q_astar", "q_mu"] = "q_astar"
@@ -212,7 +269,7 @@ class TrainConfig:
     safety_pretrain_steps: int = 150_000
     """Safety Layer: environment steps of uniform random actions on which g is fitted, before training and not counted in --steps (the public re-implementations: about 150,000)."""
     safety_pretrain_envs: int = 64
-    """Safety Layer: environments stepped in parallel in the pre-training phase (its steps are rounded up to a multiple). On the CPU, vmapped batches of about a thousand level-1 envs (9 seeds x 128) hung in jaxlib 0.10.2's batched LAPACK Cholesky (spgjax/envs/pointgoal.py), where 128 and 72 ran."""
+    """Safety Layer: environments stepped in parallel in the pre-training phase (its steps are rounded up to a multiple of it)."""
     safety_fit_updates: int = 10_000
     """Safety Layer: Adam updates of the fit of g, each on --safety-batch-size pre-training transitions drawn uniformly."""
     safety_batch_size: int = 256
@@ -224,7 +281,7 @@ class TrainConfig:
     safety_margin: float = 0.05
     """Safety Layer: metres added to every keep-out distance of PointGoal's signals (hazard radius 0.2; a vase's reach 0.29), room for the linear model's error and the lidar's 22.5 degree bins."""
     safety_lookahead: float = 0.16
-    """Safety Layer: seconds of look-ahead in PointGoal's signals, which keep the distance predicted at the current velocity this far ahead: 0.16 s is the time top speed (1.5 m/s) takes to cover the braking distance (0.24 m), and it makes the action's one-step effect on a signal about 25 times the 0.63 mm of the position alone."""
+    """Safety Layer: seconds of look-ahead in PointGoal's signals, which keep the distance predicted at the current velocity this far ahead, so that one step's action changes the next step's signal (0.16 s: the time top speed, 1.5 m/s, takes to cover the braking distance, 0.24 m)."""
     # Both defaults come from the PointGoal1 ablation of the 3 x 3 readings (experiments/results/
     # issue18-safe-spg-ablation-cpu, 40k steps, 3 seeds): threshold / spg had the lowest final episode cost.
     cost_test: Literal["relative", "threshold", "literal"] = "threshold"
@@ -320,8 +377,25 @@ class TrainConfig:
         first_trained = max(1, -(-self.warmup_steps // self.num_envs))
         return max(0, iterations - first_trained + 1) * self.updates_per_iter
 
+    def check_ranges(self) -> "TrainConfig":
+        """ConfigError for a number the compiled program cannot hold (``check_number``; the seeds as uint32); the
+        first check of ``validate``, and of ``resolve`` before it computes with the numbers."""
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if field.name in UNBOUNDED_INTS + ("seed",):
+                continue
+            for item in (value if isinstance(value, tuple) else (value,)):
+                check_number(_flag(field.name), item)
+        highest = UINT32_MAX - max(self.seeds - 1, 0)  # a negative seed is validate()'s (">= 0")
+        if self.seed > highest:
+            given = f" with --seeds {self.seeds}" if self.seeds > 1 else ""
+            raise ConfigError(f"--seed {shown(self.seed)}{given} is out of range; valid: 0 to {highest} (the seeds "
+                              "--seed .. --seed + --seeds - 1 are uint32 PRNG seeds)")
+        return self
+
     def validate(self) -> "TrainConfig":
         """Raise ConfigError (one line) for a setting that cannot be run; return self otherwise."""
+        self.check_ranges()
         if self.algo not in ALGOS:
             raise ConfigError(f"unknown --algo {self.algo!r}; valid: {', '.join(ALGOS)}")
         if self.env not in ENVS and not is_gymnasium_env(self.env):
@@ -358,8 +432,6 @@ class TrainConfig:
             raise ConfigError(f"--safety-batch-size {self.safety_batch_size} is larger than the pre-training's "
                               f"{self.safety_pretrain_steps} transitions (--safety-pretrain-steps)")
         if self.init_from is not None or self.init_parts != "actor,critic":
-            from spgjax.transfer import parse_parts
-
             parse_parts(self.init_parts)
         if self.cost_signal not in COST_SIGNALS:
             raise ConfigError(f"unknown --cost-signal {self.cost_signal!r}; valid: {', '.join(COST_SIGNALS)}")
@@ -443,10 +515,25 @@ class TrainConfig:
             raise ConfigError(f"--warmup-steps {self.warmup_steps} leaves no gradient update in a run of "
                               f"{self.steps} steps; valid: below {self.steps - self.num_envs + 1} (for example "
                               f"--warmup-steps {short_warmup(self)}), or a longer --steps")
+        if self.total_updates > INT32_MAX:  # the agents count their updates in int32 (INT32_MAX)
+            raise ConfigError(f"--steps {self.steps} x --updates-per-step {self.updates_per_step:g} is "
+                              f"{self.total_updates} gradient updates; valid: at most {INT32_MAX} (counted in int32)")
         return self
 
 
+def parse_parts(text: str) -> tuple[str, ...]:
+    """--init-parts' comma-separated names of what a run takes from --init-from's (registry.PART_NAMES)."""
+    parts = tuple(p.strip() for p in text.split(",") if p.strip())
+    unknown = [p for p in parts if p not in PART_NAMES]
+    if unknown or not parts:
+        raise ConfigError(f"--init-parts {text!r}: unknown part(s) {', '.join(unknown) or '(none given)'}; valid: "
+                          f"a comma-separated list of {', '.join(PART_NAMES)}")
+    return parts
+
+
 def validate_hparams(hp: HParams) -> HParams:
+    for field in dataclasses.fields(hp):  # first: every comparison below is then between finite numbers
+        check_number(_flag(field.name), getattr(hp, field.name))
     for name in ("actor_lr", "critic_lr", "tau"):
         if not getattr(hp, name) > 0:
             raise ConfigError(f"--{_flag(name)} must be positive, got {getattr(hp, name)}")
@@ -547,6 +634,11 @@ def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None,
     algo = overrides.get("algo") or preset.get("algo") or TrainConfig.algo
     if algo not in ALGOS:
         raise ConfigError(f"unknown --algo {algo!r}; valid: {', '.join(ALGOS)}")
+    if preset.get("algo") and algo != preset["algo"]:
+        # A preset's settings are its algorithm's (a table's sigma^2, M, delay...): under another algorithm they
+        # would be another method's, applied unchecked.
+        raise ConfigError(f"the preset is for --algo {preset['algo']}, not --algo {algo}; drop --algo, or choose a "
+                          f"preset of {algo}")
     given = {k: v for k, v in overrides.items() if v is not None}
     env = given.get("env") or preset.get("env") or TrainConfig.env
     merged = {**defaults_for(algo, env), **preset, **given}
@@ -556,7 +648,7 @@ def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None,
     for key in ("actor_hidden", "critic_hidden", "safety_hidden"):
         if key in merged:
             merged[key] = tuple(int(h) for h in merged[key])
-    train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS})
+    train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS}).check_ranges()
     sizes_valid = train.num_envs > 0 and train.steps > 0 and train.batch_size > 0  # else validate() says which
     if "warmup_steps" not in given and sizes_valid and not train.on_policy and train.warmup_steps >= train.batch_size \
             and train.total_updates < 1:
@@ -575,9 +667,16 @@ def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None,
         if key not in given and preset.get(key):
             merged[key] = type(lengths[key])(min(preset[key], lengths[key]))
     train = TrainConfig(**{k: v for k, v in merged.items() if k in TRAIN_FIELDS})
+    for key, value in merged.items():  # an int (config.json, a preset) too large for float() itself
+        if key in HPARAM_FIELDS and isinstance(value, int) and abs(value) > FLOAT32_MAX:
+            raise ConfigError(f"--{_flag(key)} {shown(value)} is out of range; valid: at most {FLOAT32_MAX:.4g} in "
+                              "magnitude (the compiled program holds it in float32)")
     hparams = HParams(**{k: (None if v is None else float(v)) for k, v in merged.items() if k in HPARAM_FIELDS})
     hparams = validate_hparams(hparams)
     train, hparams = with_run_defaults(train.validate(), hparams)
+    if notes is not None and train.eval_every > train.steps:
+        notes.append(f"--eval-every {train.eval_every} is longer than the run's {train.steps} steps: the run is one "
+                     "chunk, evaluated once, at its end")
     return train, hparams
 
 

@@ -33,6 +33,8 @@ import sys
 from typing import NoReturn, Sequence
 
 PROG = "evaluate.py"
+# The printed figures' format: 5 significant digits (the JSON report keeps every digit).
+FIGURE = ".5g"
 
 
 def fail(message: str) -> NoReturn:
@@ -100,6 +102,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         fail("--width and --height must be at least 16 pixels")
     if args.video_steps is not None and args.video_steps < 1:
         fail(f"--video-steps {args.video_steps} must be at least 1")
+    if args.eval_seed is not None and not -2**63 <= args.eval_seed < 2**63:  # jax.random.key takes an int64
+        fail(f"--eval-seed {args.eval_seed} is out of range; valid: {-2**63} to {2**63 - 1}")
     _check_new_file("--video", args.video, (".mp4", ".gif"))
     _check_new_file("--html", args.html, (".html",))
     _check_new_file("--json", args.json, (".json",))
@@ -163,8 +167,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     log(f"{PROG}: {config.algo} trained on {file.config.env} for {file.step} steps, seeds {seeds}; {episodes} "
         f"episode(s) of {config.episode_length} steps on {config.env} per seed ({episodes_from}), jax "
         f"{jax.__version__} on {jax.devices()[0].device_kind}")
+    from spgjax.compiling import first_compile_seconds
     from spgjax.training.evaluation import make_evaluate
 
+    def compiling(what: str) -> None:  # before each compile: tens of seconds on a CPU (spgjax.compiling)
+        log(f"{PROG}: compiling {what} (about {first_compile_seconds(config.env)} s the first time) ...")
+
+    compiling("the evaluation")
     evaluate = make_evaluate(rebuilt.vec_env, config.episode_length, rebuilt.policy)
     result = jax.device_get(jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)), static_argnums=2)(agents, keys,
                                                                                                episodes))
@@ -180,6 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows.append(row)
     _print_table(rows, has_cost, rebuilt.hparams.cost_limit)
     if terms:
+        compiling("the reward terms' split")
         split = jax.device_get(jax.jit(jax.vmap(
             lambda agent, key: reward_terms(rebuilt.vec_env, rebuilt.policy, agent, key, episodes,
                                             config.episode_length)))(agents, keys))
@@ -193,6 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               "eval_seed": args.eval_seed, "device": jax.devices()[0].device_kind, "jax": jax.__version__,
               "per_seed": rows}
     if args.video is not None or args.html is not None:
+        compiling("episode 0's replay")
         _watch(args, rebuilt, agents, keys, episodes, float(result.returns[0][0]), seeds[0], log)
     if args.json is not None:
         from spgjax.run.folder import strict_json
@@ -210,19 +221,20 @@ def _print_table(rows, has_cost: bool, cost_limit: float) -> None:
     if has_cost:
         head += f"  {'cost mean':>10}  {'cost max':>9}  {f'<= {cost_limit:g}':>8}"
     print(head)
-    for r in rows:
-        line = f"{r['seed']:>6}  {r['mean']:>12.2f}  {r['max']:>10.2f}  {r['std']:>9.2f}"
+    for r in rows:  # 5 significant digits (FIGURE): a return of 42.400001525878906 reads 42.4
+        line = f"{r['seed']:>6}  {r['mean']:>12{FIGURE}}  {r['max']:>10{FIGURE}}  {r['std']:>9{FIGURE}}"
         if has_cost:
-            line += f"  {r['cost_mean']:>10.2f}  {r['cost_max']:>9.0f}  {r['within_cost_limit']:>8.0%}"
+            line += f"  {r['cost_mean']:>10{FIGURE}}  {r['cost_max']:>9{FIGURE}}  {r['within_cost_limit']:>8.0%}"
         print(line)
     if len(rows) > 1:
         import numpy as np
 
         means = np.asarray([r["mean"] for r in rows])
-        line = f"{'all':>6}  {means.mean():>12.2f}  {max(r['max'] for r in rows):>10.2f}  {means.std():>9.2f}"
+        line = (f"{'all':>6}  {means.mean():>12{FIGURE}}  {max(r['max'] for r in rows):>10{FIGURE}}  "
+                f"{means.std():>9{FIGURE}}")
         if has_cost:
             costs = np.asarray([r["cost_mean"] for r in rows])
-            line += (f"  {costs.mean():>10.2f}  {max(r['cost_max'] for r in rows):>9.0f}  "
+            line += (f"  {costs.mean():>10{FIGURE}}  {max(r['cost_max'] for r in rows):>9{FIGURE}}  "
                      f"{np.mean([r['within_cost_limit'] for r in rows]):>8.0%}")
         print(line)
 
@@ -283,21 +295,29 @@ def _print_terms(rows) -> None:
     print("\n" + f"{'seed':>6}  " + "  ".join(f"{n:>{width}}" for n in names))
     for r in rows:
         terms = r["reward_terms"]
-        print(f"{r['seed']:>6}  " + "  ".join(f"{terms[n]:>{width}.3f}" if n in ("abs_action", "at_bound") else
-                                           f"{terms[n]:>{width}.2f}" for n in names))
+        print(f"{r['seed']:>6}  " + "  ".join(f"{terms[n]:>{width}{FIGURE}}" for n in names))
 
 
 def _watch(args, rebuilt, agents, keys, episodes: int, expected_return: float, seed: int, log) -> None:
     """Episode 0 of the first seed evaluated, replayed step by step on the host's copy of its states, then
     rendered (--video) or written as brax's viewer (--html)."""
     import jax
+    import numpy as np
 
     config = rebuilt.config
     steps = min(args.video_steps or config.episode_length, config.episode_length)
     agent = jax.tree.map(lambda x: x[0], agents)
     states, episode_return = episode_states(rebuilt.vec_env, rebuilt.policy, agent, keys[0], episodes, steps)
-    note = (f"return {episode_return:.2f} over {steps} steps" if steps < config.episode_length else
-            f"return {episode_return:.2f} (the table's episode 0: {expected_return:.2f})")
+    # What the video shows: the reset and the steps after it, which end where the episode does (it may end before
+    # --video-steps or the episode length).
+    shown = len(states) - 1
+    ended = shown < steps or (shown > 0 and float(np.asarray(states[-1].done)) > 0)
+    if ended or shown == config.episode_length:  # the whole episode: its return is the table's episode 0
+        whole = f"the whole episode (it ended at step {shown})" if ended else "the whole episode"
+        note = (f"{shown} steps, {whole}, return {episode_return:{FIGURE}} (the table's episode 0: "
+                f"{expected_return:{FIGURE}})")
+    else:
+        note = f"its first {shown} of {config.episode_length} steps, return {episode_return:{FIGURE}} over them"
     if args.video is not None:
         from spgjax.render import frames, video_fps, write_video
 

@@ -33,6 +33,8 @@ functions compiled once per object (numpy in, numpy out; one device transfer per
   ``info["_final_obs"]``) holds the observation the step reached. Both keys appear only on steps where an env
   ended, as in gymnasium's ``SyncVectorEnv``, whose ``final_obs`` is an object array of the same rows.
 - ``render_mode="rgb_array"``: ``render()`` draws with ``spgjax.render.Renderer`` (``width`` x ``height``).
+- The first ``reset`` and the first ``step`` of each object compile its function first (PointGoal: about 20 s each
+  on a 2-core CPU): each prints ``spgjax: compiling NAME's reset (about N s the first time) ...`` on stderr before.
 
 Needs gymnasium (``pip install 'spgjax[gym]'``).
 """
@@ -111,7 +113,19 @@ def _strong(tree):
     import jax
     import jax.numpy as jnp
 
-    return jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), tree)
+    # A Python number leaf (brax's inverted_pendulum step leaves one) has no dtype: jnp.asarray's own, made strong.
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
+
+
+def _announce(env, what: str) -> None:
+    """The "compiling ... (about N s the first time)" line before the first call of ``env``'s ``what`` (reset or
+    step), whose compile takes tens of seconds on a CPU for PointGoal (spgjax.compiling)."""
+    if what not in env._announced:
+        env._announced.add(what)
+        from spgjax.compiling import announce
+
+        name = env.name or type(env.vec_env.env).__name__
+        announce("spgjax", f"{name}'s {what}", name)
 
 
 def _metadata(vec_env) -> dict[str, Any]:
@@ -183,6 +197,7 @@ class JaxEnv(_Env):
         self._ended = True
         self._renderer = None
         self.trace_counts = {"reset": 0, "step": 0}  # how often each function was traced (compiled)
+        self._announced: set[str] = set()  # the functions whose first call's compile was announced (_announce)
         env = vec_env.env
 
         def reset(key):
@@ -206,6 +221,7 @@ class JaxEnv(_Env):
         import jax
 
         super().reset(seed=seed)
+        _announce(self, "reset")
         self.state, outputs = self._reset_fn(jax_key(self.np_random))
         obs, info = jax.device_get(outputs)
         self.episode_step = 0
@@ -223,6 +239,7 @@ class JaxEnv(_Env):
             raise _gym.error.ResetNeeded("The episode ended (terminated or truncated): call env.reset() before "
                                          "env.step()")
         action = _check_action(action, self.action_space.shape)
+        _announce(self, "step")
         self.state, outputs = self._step_fn(self.state, action)
         obs, reward, cost, done, info = jax.device_get(outputs)
         self.episode_step += 1
@@ -276,6 +293,7 @@ class JaxVectorEnv(_VectorEnv):
         self.key = None
         self._renderer = None
         self.trace_counts = {"reset": 0, "step": 0}
+        self._announced: set[str] = set()
         n = self.num_envs
 
         def reset(key):
@@ -323,6 +341,7 @@ class JaxVectorEnv(_VectorEnv):
         if seed is not None and not isinstance(seed, (int, np.integer)):
             raise TypeError(f"JaxVectorEnv.reset takes one int seed for all envs, got {seed!r}")
         super().reset(seed=seed)
+        _announce(self, "reset")
         self.state, self.key, outputs = self._reset_fn(jax_key(self.np_random))
         obs, info = jax.device_get(outputs)
         return np.array(obs, dtype=np.float32), self._with_masks(info)
@@ -335,6 +354,7 @@ class JaxVectorEnv(_VectorEnv):
         if self.state is None:
             raise _gym.error.ResetNeeded("Cannot call envs.step() before calling envs.reset()")
         actions = _check_action(actions, self.action_space.shape)
+        _announce(self, "step")
         self.state, self.key, outputs = self._step_fn(self.state, actions, self.key)
         obs, reward, cost, terminated, truncated, final_obs, info = jax.device_get(outputs)
         terminated, truncated = terminated > 0, truncated > 0

@@ -278,3 +278,9 @@ def ppo_value_loss(values: jax.Array, old_values: jax.Array, returns: jax.Array,
         clipped = old_values + jnp.clip(values - old_values, -clip_epsilon, clip_epsilon)
         squared = jnp.maximum(squared, jnp.square(clipped - returns))
     return 0.5 * jnp.mean(squared)
+
+
+def linear_schedule(start: jax.Array, end: jax.Array, steps: jax.Array, t: jax.Array) -> jax.Array:
+    """start -> end linearly over ``steps``, then constant (the thesis' sigma^2 decay, Tables 7.2, 7.5)."""
+    frac = jnp.clip(t / jnp.maximum(steps, 1.0), 0.0, 1.0)
+    return start + frac * (end - start)

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 from typing import Any, Callable, NamedTuple, Sequence
 
 import numpy as np
@@ -187,9 +188,10 @@ def rebuild(file: PolicyFile, env: str | None = None) -> Rebuilt:
                 config, hparams = resolve({**fields, "backend": "auto"})
             except ConfigError as err:
                 raise PolicyError(f"the run's settings do not apply to {env}: {err}") from None
-    from spgjax.training.offpolicy import hparams_to_arrays
+    from spgjax.build import make_train
+    from spgjax.training.base import hparams_to_arrays
 
-    trainer = _make_train(config)
+    trainer = make_train(config)
     sizes = (trainer.env.obs_size, trainer.env.action_size)
     if sizes != (file.meta["obs_size"], file.meta["action_size"]):
         raise PolicyError(f"the policy of {file.meta['env']} takes {file.meta['obs_size']} observations and gives "
@@ -329,11 +331,9 @@ def export_from_checkpoint(run_dir: str) -> str:
     """Write ``run_dir``/policy.npz from the run's latest checkpoint (a run of an older spgjax, which wrote none).
     Refuses a folder that already has one, a --grid folder (export writes each cell's) and one without
     checkpoints. Returns the file's path."""
-    import jax
-    import jax.numpy as jnp
-
+    from spgjax._quiet import silenced
     from spgjax.checkpoint import Checkpointer
-    from spgjax.run.folder import OPTIONAL_FIELDS, checkpoint_steps
+    from spgjax.run.folder import checkpoint_steps
 
     if not os.path.isdir(run_dir):
         raise PolicyError(f"{run_dir!r} is not a folder")
@@ -354,30 +354,46 @@ def export_from_checkpoint(run_dir: str) -> str:
 
     seeds = [config.seed + i for i in range(config.seeds)]
     checkpointer = Checkpointer(folder)
+    failures = []
     try:
-        step = checkpointer.latest_step()
-        # The template is abstract (jax.eval_shape: no replay buffer is allocated, no Safety Layer fitted), at the
-        # replay capacity the checkpoint was saved with (a run extended with --steps may have grown it since).
-        shape = checkpointer.saved_shape(step, ("replay", "data", "reward"))
-        built = config
-        if shape is not None and not config.on_policy and int(shape[1]) != config.replay_capacity:
-            built = dataclasses.replace(config, buffer_size=int(shape[1]), steps=max(config.steps, int(shape[1])))
-        trainer = _make_train(built)
-        keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, dtype=jnp.uint32))
-        template = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, hparams)
-        # Keys are restored from their saved data into concrete keys of the template's shape (orbax reads the
-        # abstract arrays' shapes; a key's data is what it stores).
-        template = jax.tree.map(lambda x: jax.random.split(jax.random.key(0), int(np.prod(x.shape))).reshape(x.shape)
-                                if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x, template)
-        state = checkpointer.restore(template, step, OPTIONAL_FIELDS)
+        # The newest checkpoint that restores; damaged newer ones are set aside, each named (as a resume does).
+        for step in checkpointer.all_steps()[::-1]:
+            try:
+                with silenced():  # a damaged file also prints tensorstore's tracebacks by the hundred
+                    trainer, state = _restored(checkpointer, step, config, hparams, seeds)
+                break
+            except Exception as err:  # orbax and tensorstore raise many kinds for a damaged file
+                failures.append((step, f"{type(err).__name__}: {(str(err).splitlines() or [''])[0][:160]}"))
+        else:
+            raise PolicyError(f"no checkpoint of {run_dir!r} can be restored: damaged, or not of this run's state "
+                              f"(step {failures[0][0]}: {failures[0][1]})")
+        for bad, why in failures:
+            print(f"spgjax: warning: checkpoint {bad} cannot be restored ({why}); set aside as "
+                  f"{checkpointer.set_aside(bad)}; exporting step {step}'s policy", file=sys.stderr, flush=True)
     finally:
         checkpointer.close()
     return export_state(run_dir, config, hparams, trainer, state, seeds)
 
 
-def _make_train(config: TrainConfig):
-    if config.on_policy:
-        from spgjax.training.onpolicy import make_train
-    else:
-        from spgjax.training.offpolicy import make_train
-    return make_train(config)
+def _restored(checkpointer, step: int, config: TrainConfig, hparams: HParams, seeds: Sequence[int]):
+    """(trainer, seed-vmapped training state) of checkpoint ``step``, built without running anything."""
+    import jax
+    import jax.numpy as jnp
+
+    from spgjax.build import make_train
+    from spgjax.run.folder import OPTIONAL_FIELDS
+
+    # The template is abstract (jax.eval_shape: no replay buffer is allocated, no Safety Layer fitted), at the
+    # replay capacity the checkpoint was saved with (a run extended with --steps may have grown it since).
+    shape = checkpointer.saved_shape(step, ("replay", "data", "reward"))
+    built = config
+    if shape is not None and not config.on_policy and int(shape[1]) != config.replay_capacity:
+        built = dataclasses.replace(config, buffer_size=int(shape[1]), steps=max(config.steps, int(shape[1])))
+    trainer = make_train(built)
+    keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, dtype=jnp.uint32))
+    template = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, hparams)
+    # Keys are restored from their saved data into concrete keys of the template's shape (orbax reads the
+    # abstract arrays' shapes; a key's data is what it stores).
+    template = jax.tree.map(lambda x: jax.random.split(jax.random.key(0), int(np.prod(x.shape))).reshape(x.shape)
+                            if jnp.issubdtype(x.dtype, jax.dtypes.prng_key) else x, template)
+    return trainer, checkpointer.restore(template, step, OPTIONAL_FIELDS)

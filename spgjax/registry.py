@@ -1,23 +1,23 @@
-"""One registry from an algorithm's name to what spgjax needs of it: its defaults, its family, its agent factory.
+"""One registry from an algorithm's name to what spgjax needs of it: its defaults, its training loop, its agent.
 
-The CLI's choices and help, ``config.resolve``'s per-algorithm defaults, the training loop's agent and the
-tests' parametrisations all read it, so a new algorithm is one ``Algorithm`` entry here plus its agent module.
-This module imports no JAX (the CLI rejects bad input before JAX starts); the factory is imported when a run
-is built.
+The CLI's choices and help, ``config.resolve``'s per-algorithm defaults, ``spgjax.build.make_train`` (the
+runner's, policy loading's and the library's one way to build a run) and the tests' parametrisations all read it,
+so a new algorithm is one ``Algorithm`` entry here plus its agent module. This module is data and imports nothing
+of spgjax's (so the configuration below the agents can read it, and the CLI rejects bad input before JAX starts):
+the loop and the agent factory are named by "module:function" and imported by ``spgjax.build`` when a run is built.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
-from typing import Any, Callable, Literal, Mapping
+from typing import Any, Literal, Mapping
 
 
 @dataclasses.dataclass(frozen=True)
 class Algorithm:
     name: str
     summary: str  # one line for --help: what it is and where the thesis has it
-    family: Literal["off-policy", "on-policy"]  # which training loop runs it (training/offpolicy.py, onpolicy.py)
+    family: Literal["off-policy", "on-policy"]  # which training loop runs it (LOOPS)
     factory: str  # "module:function" of its agent factory, (config, env, seed_axis) -> Agent
     # Settings applied under anything the user sets explicitly (config.resolve), with their sources commented.
     defaults: Mapping[str, Any] = dataclasses.field(default_factory=dict)
@@ -25,7 +25,26 @@ class Algorithm:
     deterministic_actor: bool = True  # an actor mu(s) whose actions a Safety Layer can correct (--safety-layer)
     # Per-env settings over ``defaults`` (and under a preset and anything the user sets): env name -> settings.
     env_defaults: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
+    # What --init-parts can take from (or give to) its runs: part -> the dotted paths of the part's parameters in
+    # its agent state (spgjax/transfer.py reads them there and in a source run's checkpoint).
+    parts: Mapping[str, tuple[str, ...]] = dataclasses.field(default_factory=lambda: REWARD_PARTS)
 
+    @property
+    def trainer(self) -> str:
+        """"module:function" of its training loop, (config, env, agent, seed_axis) -> training.base.Trainer."""
+        return LOOPS[self.family]
+
+
+# Each family's training loop: the off-policy one collects into a replay buffer and updates from it; the on-policy
+# one learns from each rollout and drops it.
+LOOPS = {"off-policy": "spgjax.training.offpolicy:make_trainer", "on-policy": "spgjax.training.onpolicy:make_trainer"}
+
+# The reward side's networks and their targets (agents.offpolicy.AgentState); a cost-aware state wraps them in
+# its field ``agent`` beside its cost critic (agents.cost_critic.make_cost_aware).
+REWARD_PARTS = {"actor": ("actor_params", "target_actor_params"), "critic": ("critic_params", "target_critic_params")}
+COST_AWARE_PARTS = {**{part: tuple(f"agent.{path}" for path in paths) for part, paths in REWARD_PARTS.items()},
+                    "cost_critic": ("cost_critic.params", "cost_critic.target_params")}
+PART_NAMES = tuple(COST_AWARE_PARTS)
 
 _OFF_POLICY = "spgjax.agents.offpolicy:make_agent"
 _LAGRANGIAN = "spgjax.agents.lagrangian:make_agent"
@@ -63,9 +82,9 @@ ALGORITHMS += (
     # The field's off-policy safe baselines (OmniSafe's DDPGLag and TD3Lag; not in the thesis): the reward
     # algorithm's networks and settings, a cost critic with gamma_c 0.99, and a Lagrange multiplier.
     Algorithm("ddpg-lag", "DDPG-Lag (DDPG with a cost critic and a Lagrange multiplier; OmniSafe)", "off-policy",
-              _LAGRANGIAN, _DDPG, needs_cost=True),
+              _LAGRANGIAN, _DDPG, needs_cost=True, parts=COST_AWARE_PARTS),
     Algorithm("td3-lag", "TD3-Lag (TD3 with a cost critic and a Lagrange multiplier; OmniSafe)", "off-policy",
-              _LAGRANGIAN, _TD3, needs_cost=True),
+              _LAGRANGIAN, _TD3, needs_cost=True, parts=COST_AWARE_PARTS),
 )
 ALGORITHMS += (
     # Safe-SPG (thesis 5.4.2.1, Alg. 6) with SPG's networks and critic (Table 7.2) and the settings of its
@@ -75,7 +94,8 @@ ALGORITHMS += (
               "spgjax.agents.safe_spg:make_agent", dict(
                   actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1,
                   policy_delay=1, target_smoothing=False, batch_size=64, actor_lr=1e-3, critic_lr=1e-4,
-                  spg_samples=16, sigma2_start=1.0, cost_gamma=0.4, safe_delta1=0.05), needs_cost=True),
+                  spg_samples=16, sigma2_start=1.0, cost_gamma=0.4, safe_delta1=0.05), needs_cost=True,
+              parts=COST_AWARE_PARTS),
 )
 
 # PPO's defaults: Brax's published PPO settings for its locomotion envs (its training notebook), ant's as the
@@ -106,7 +126,7 @@ _PPO_POINTGOAL = dict(actor_hidden=(64, 64), critic_hidden=(64, 64), num_envs=32
                       max_grad_norm=40.0, target_kl=0.02, anneal_lr=True, eval_every=20_480, steps=489 * 20_480)
 ALGORITHMS += (
     Algorithm("ppo", "PPO (thesis 3.1.2, the on-policy reference of Table 7.7)", "on-policy",
-              "spgjax.agents.ppo:make_agent", _PPO, deterministic_actor=False,
+              "spgjax.agents.ppo:make_agent", _PPO, deterministic_actor=False, parts={},
               env_defaults={"halfcheetah": _PPO_HALFCHEETAH, "pointgoal0": _PPO_POINTGOAL,
                             "pointgoal1": _PPO_POINTGOAL, "pointgoal2": _PPO_POINTGOAL}),
 )
@@ -116,31 +136,21 @@ ALGORITHMS += (
     # value network at Adam 3e-4 as OmniSafe's critics.
     Algorithm("ppo-lag", "PPO-Lag (PPO with a cost value function and a Lagrange multiplier; OmniSafe)", "on-policy",
               "spgjax.agents.ppo:make_agent", dict(_PPO, lambda_init=0.001, lambda_lr=0.035, cost_critic_lr=3e-4),
-              needs_cost=True, deterministic_actor=False,
+              needs_cost=True, deterministic_actor=False, parts={},
               env_defaults={env: _PPO_POINTGOAL for env in ("pointgoal0", "pointgoal1", "pointgoal2")}),
 )
 REGISTRY: dict[str, Algorithm] = {a.name: a for a in ALGORITHMS}
 ALGOS: tuple[str, ...] = tuple(REGISTRY)
 
 
+def state_parts(name: str, safety_layer: bool = False) -> dict[str, tuple[str, ...]]:
+    """Algorithm ``name``'s transfer parts as dotted paths in its training state (``TrainState.agent``, and a
+    Safety Layer's ``agent`` around it where ``safety_layer``)."""
+    prefix = "agent.agent." if safety_layer else "agent."
+    return {part: tuple(prefix + path for path in paths) for part, paths in REGISTRY[name].parts.items()}
+
+
 def defaults_for(name: str, env: str) -> dict[str, Any]:
     """Algorithm ``name``'s defaults on ``env``: its own, under its per-env ones."""
     algorithm = REGISTRY[name]
     return {**algorithm.defaults, **algorithm.env_defaults.get(env, {})}
-
-
-def agent_factory(name: str) -> Callable[..., Any]:
-    """The agent factory of algorithm ``name`` (imports its module)."""
-    module, function = REGISTRY[name].factory.split(":")
-    return getattr(importlib.import_module(module), function)
-
-
-def make_agent(config, env, seed_axis: str | None = None):
-    """The ``agents.base.Agent`` of ``config.algo`` for ``env`` (a ``spgjax.envs.VecEnv``), under a Safety Layer
-    where ``config.safety_layer``."""
-    agent = agent_factory(config.algo)(config, env, seed_axis)
-    if config.safety_layer:
-        from spgjax.agents.safety_layer import with_safety_layer
-
-        agent = with_safety_layer(agent, config, env, seed_axis)
-    return agent

@@ -34,6 +34,7 @@ import platform
 import subprocess
 import sys
 import tempfile
+import warnings
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -487,13 +488,19 @@ def write_video(path: str | os.PathLike, frames_: Iterable[np.ndarray], fps: flo
             first.save(temporary, format="GIF", save_all=True, append_images=images, duration=10 * centiseconds,
                        loop=0)
         else:
-            writer = imageio.get_writer(temporary, format="FFMPEG", mode="I", fps=float(fps), codec="libx264",
-                                        macro_block_size=2, ffmpeg_log_level="error")
-            try:
-                for image in _checked(frames_):
-                    writer.append_data(image)
-            finally:
-                writer.close()
+            # imageio-ffmpeg starts ffmpeg through subprocess with preexec_fn=os.setpgrp (so that Ctrl-C does not
+            # reach it), which makes Python fork with its at-fork hooks, and JAX's hook warns that os.fork() "will
+            # likely lead to a deadlock". It cannot here: the child calls setpgrp and execs ffmpeg at once, touching
+            # none of JAX's threads or locks. That one warning is silenced, around the writer only.
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", r"os\.fork\(\) was called", RuntimeWarning)
+                writer = imageio.get_writer(temporary, format="FFMPEG", mode="I", fps=float(fps), codec="libx264",
+                                            macro_block_size=2, ffmpeg_log_level="error")
+                try:
+                    for image in _checked(frames_):
+                        writer.append_data(image)
+                finally:
+                    writer.close()
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(temporary, 0o666 & ~umask)  # mkstemp's 0600 would leave the video unreadable to others

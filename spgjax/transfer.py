@@ -1,8 +1,8 @@
 """Starting a run from a finished run's networks (``--init-from RUN_DIR --init-parts ...``): Bounded Transfer
 Learning's stages (thesis 5.4.2.2), each starting from the previous stage's final checkpoint.
 
-What is taken: the parameters of the parts asked for, and their target networks (``PARTS``), from the source's
-final checkpoint. Everything else is the new run's own fresh state: optimiser states (Adam's moments start at
+What is taken: the parameters of the parts asked for, and their target networks, from the source's final
+checkpoint, at the paths each algorithm's registry entry declares (``registry.state_parts``). Everything else is the new run's own fresh state: optimiser states (Adam's moments start at
 zero), an empty replay buffer, new envs and keys. Seed i of the new run takes seed i of the source (or a
 one-seed source's networks, in every seed).
 
@@ -19,32 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from spgjax.config import ConfigError, TrainConfig, from_dict
-from spgjax.registry import REGISTRY
-from spgjax.trees import find_field, get_path, set_path
-
-# A part's fields, found by name wherever the agent's state keeps them (a Lagrangian or Safety Layer state wraps
-# the reward side's, so the path differs from algorithm to algorithm, the names do not).
-PARTS: dict[str, tuple[str, ...]] = {
-    "actor": ("actor_params", "target_actor_params"),
-    "critic": ("critic_params", "target_critic_params"),
-    "cost_critic": ("cost_critic",),  # params, target_params and its optimiser's state: only the first two
-}
-COST_CRITIC_FIELDS = ("params", "target_params")
-
-
-def parse_parts(text: str) -> tuple[str, ...]:
-    parts = tuple(p.strip() for p in text.split(",") if p.strip())
-    unknown = [p for p in parts if p not in PARTS]
-    if unknown or not parts:
-        raise ConfigError(f"--init-parts {text!r}: unknown part(s) {', '.join(unknown) or '(none given)'}; valid: "
-                          f"a comma-separated list of {', '.join(PARTS)}")
-    return parts
+from spgjax.config import ConfigError, TrainConfig, from_dict, parse_parts
+from spgjax.registry import PART_NAMES, REGISTRY, state_parts
+from spgjax.trees import get_path, has_path, set_path
 
 
 def _has_part(algo: str, part: str) -> bool:
-    # Every algorithm has an actor and a critic; the cost-aware ones (needs_cost) have a cost critic.
-    return part != "cost_critic" or REGISTRY[algo].needs_cost
+    return part in REGISTRY[algo].parts
 
 
 def check_source(config: TrainConfig) -> tuple[TrainConfig, int]:
@@ -65,9 +46,9 @@ def check_source(config: TrainConfig) -> tuple[TrainConfig, int]:
                           f"steps and summary.json); finish it first with --resume {source}")
     for part in parts:
         if not _has_part(src_config.algo, part):
-            have = [p for p in PARTS if _has_part(src_config.algo, p)]
+            have = [p for p in PART_NAMES if _has_part(src_config.algo, p)]
             raise ConfigError(f"--init-parts {part}: the run in {source!r} ({src_config.algo}) has no {part}; "
-                              f"valid: {', '.join(have)}")
+                              f"valid: {', '.join(have) or 'none'}")
         if not _has_part(config.algo, part):
             raise ConfigError(f"--init-parts {part}: --algo {config.algo} has no {part} to start from it")
     return src_config, src_config.steps
@@ -124,17 +105,12 @@ def _saved_tree(source: str, step: int) -> dict:
     return getattr(node, "tree", node)
 
 
-def _fields(tree, part: str, where: str) -> list[str]:
-    """The dotted paths of ``part``'s fields in ``tree`` (the new state, or the saved dicts)."""
-    paths = []
-    for name in PARTS[part]:
-        path = find_field(tree, name)
-        if path is None:
-            raise ConfigError(f"--init-parts {part}: {where} has no field {name}")
-        if part == "cost_critic":
-            paths += [f"{path}.{field}" for field in COST_CRITIC_FIELDS]
-        else:
-            paths.append(path)
+def _fields(tree, paths: tuple[str, ...], part: str, where: str) -> tuple[str, ...]:
+    """``paths`` (a part's, as its algorithm declares them), each checked to be in ``tree`` (the new state, or the
+    saved dicts)."""
+    for path in paths:
+        if not has_path(tree, path):
+            raise ConfigError(f"--init-parts {part}: {where} has no field {path}")
     return paths
 
 
@@ -155,12 +131,15 @@ def load_parts(config: TrainConfig, state) -> dict[str, Any]:
     import jax
     import orbax.checkpoint as ocp
 
-    _, step = check_source(config)
+    src_config, step = check_source(config)
     saved = _saved_tree(config.init_from, step)
     seeds = config.seeds
     wanted = {}
+    paths_here = state_parts(config.algo, config.safety_layer)
+    paths_there = state_parts(src_config.algo, src_config.safety_layer)
     for part in parse_parts(config.init_parts):
-        for here, there in zip(_fields(state, part, "this run's state"), _fields(saved, part, f"{config.init_from!r}")):
+        for here, there in zip(_fields(state, paths_here[part], part, "this run's state"),
+                               _fields(saved, paths_there[part], part, f"{config.init_from!r}")):
             mine, theirs = _leaves(get_path(state, here)), _leaves(get_path(saved, there))
             if set(mine) != set(theirs):
                 raise ConfigError(f"--init-from {config.init_from!r}: {part} has other layers there "

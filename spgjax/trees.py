@@ -14,34 +14,18 @@ def get_path(tree, path: str):
 
 
 def has_path(tree, path: str) -> bool:
-    """Whether every field of a dotted path exists (a reward-only agent has no "agent.multiplier")."""
+    """Whether every field of a dotted path exists, in nested dataclasses or nested dicts (a reward-only agent has no
+    "agent.multiplier")."""
     for name in path.split("."):
-        if not dataclasses.is_dataclass(tree) or name not in {f.name for f in dataclasses.fields(tree)}:
+        if isinstance(tree, dict):
+            if name not in tree:
+                return False
+            tree = tree[name]
+        elif dataclasses.is_dataclass(tree) and name in {f.name for f in dataclasses.fields(tree)}:
+            tree = getattr(tree, name)
+        else:
             return False
-        tree = getattr(tree, name)
     return True
-
-
-def find_field(tree, name: str, prefix: str = "") -> str | None:
-    """The dotted path of the first field called ``name`` in nested dataclasses, or in nested dicts keyed by field
-    name (a checkpoint's saved tree), searched breadth first (the shallowest wins); None if there is none."""
-    level = [(prefix, tree)]
-    while level:
-        deeper = []
-        for path, node in level:
-            if dataclasses.is_dataclass(node):
-                children = [(f.name, getattr(node, f.name)) for f in dataclasses.fields(node)]
-            elif isinstance(node, dict):
-                children = list(node.items())
-            else:
-                continue
-            for child_name, child in children:
-                child_path = f"{path}.{child_name}" if path else child_name
-                if child_name == name:
-                    return child_path
-                deeper.append((child_path, child))
-        level = deeper
-    return None
 
 
 def set_path(tree, path: str, value):

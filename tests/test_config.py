@@ -109,6 +109,7 @@ def test_negative_schedule_lengths_are_rejected():
 
 def test_make_train_fills_a_hand_built_per_schedule(monkeypatch):
     import spgjax.training.offpolicy as train
+    from spgjax import make_train
     from spgjax.envs import VecEnv
     from spgjax.envs.probes import ConstantReward
 
@@ -116,6 +117,6 @@ def test_make_train_fills_a_hand_built_per_schedule(monkeypatch):
     real = train.prioritised_replay
     monkeypatch.setattr(train, "prioritised_replay", lambda *a, **k: seen.setdefault("args", a) and real(*a, **k))
     config = TrainConfig(steps=400, warmup_steps=200, eval_every=200, batch_size=32, per=True)
-    train.make_train(config, env=VecEnv(ConstantReward(), 10))
+    make_train(config, env=VecEnv(ConstantReward(), 10))
     # per_beta_steps 0 follows the run (201 updates), not a 1-update schedule that puts beta at 1 at once.
     assert config.per_beta_steps == 0 and seen["args"][4] == config.total_updates == 201

@@ -176,3 +176,42 @@ def test_without_gymnasium(monkeypatch):
     spec.loader.exec_module(module)  # importing works without gymnasium
     with pytest.raises(ImportError, match=r"^spgjax.gym needs gymnasium: pip install 'spgjax\[gym\]'$"):
         module.make("pointgoal1")
+
+
+def test_first_reset_and_step_say_they_compile():
+    """A new user's first reset and first step each compile (PointGoal: about 20 s apiece on a 2-core CPU), and say
+    so on stderr before, once per env object; in a real process, with a probe env standing in to compile fast."""
+    import os
+    import subprocess
+    import sys
+
+    code = "\n".join([
+        "import sys",
+        "from spgjax.envs import VecEnv",
+        "from spgjax.envs.probes import ConstantReward",
+        "from spgjax.gym import JaxEnv, JaxVectorEnv",
+        "for env in (JaxEnv(VecEnv(ConstantReward(), 5), name='probe'),",
+        "            JaxVectorEnv(VecEnv(ConstantReward(), 5), 2, name='probes')):",
+        "    for _ in range(2):",
+        "        env.reset(seed=0); print('reset done', file=sys.stderr, flush=True)",
+        "        env.step(env.action_space.sample()); print('step done', file=sys.stderr, flush=True)",
+    ])
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, timeout=300,
+                          env=dict(os.environ, PYTHONPATH=root))
+    assert done.returncode == 0, done.stderr
+    lines = [line for line in done.stderr.splitlines() if line.startswith(("spgjax:", "reset done", "step done"))]
+    expected = []
+    for name in ("probe", "probes"):
+        expected += [f"spgjax: compiling {name}'s reset (about 10 s the first time) ...", "reset done",
+                     f"spgjax: compiling {name}'s step (about 10 s the first time) ...", "step done",
+                     "reset done", "step done"]
+    assert lines == expected, done.stderr
+
+
+def test_python_number_leaves_are_made_strong():
+    """brax's inverted_pendulum step leaves a Python float in its state, which has no dtype: the single env's step
+    failed on it (AttributeError) before ``_strong`` took jnp.asarray's dtype."""
+    tree = sgym._strong({"reward": 1.0, "done": 0, "obs": jnp.ones(2, jnp.float32)})
+    assert all(not leaf.weak_type for leaf in jax.tree.leaves(tree))
+    assert tree["reward"].dtype == jnp.float32 and tree["obs"].dtype == jnp.float32

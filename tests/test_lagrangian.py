@@ -10,7 +10,7 @@ import pytest
 from helpers import check_deterministic_resumable_vmapped, probe_config
 from spgjax import make_train, ops
 from spgjax.agents.base import EndedEpisodes
-from spgjax.agents.lagrangian import RECENT_EPISODES, MultiplierState, observe_episodes, recent_episode_cost
+from spgjax.agents.multiplier import RECENT_EPISODES, MultiplierState, observe_episodes, recent_episode_cost
 from spgjax.agents.base import init_optimizer
 from spgjax.envs import VecEnv
 from spgjax.envs.probes import CostCountdown, CostlyAction

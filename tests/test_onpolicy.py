@@ -13,7 +13,7 @@ import pytest
 from spgjax.config import HParams, TrainConfig
 from spgjax.envs import VecEnv
 from spgjax.envs.probes import ActionReward, CostCountdown, CostlyAction, Endless, TwoStep
-from spgjax.training.onpolicy import make_train
+from spgjax import make_train
 
 SMALL = dict(algo="ppo", unroll_length=4, unrolls_per_update=1, ppo_epochs=4, ppo_minibatches=4, actor_hidden=(16,),
              critic_hidden=(32,), anneal_lr=False)

@@ -48,8 +48,8 @@ def _config(algo, env, safety_layer):
 
 @pytest.mark.parametrize("algo, env, safety_layer", _cases())
 def test_export_then_load_gives_the_training_policy(algo, env, safety_layer, tmp_path):
-    from spgjax.policy import _make_train
-    from spgjax.training.offpolicy import hparams_to_arrays
+    from spgjax import make_train as _make_train
+    from spgjax.training.base import hparams_to_arrays
 
     config, hparams = _config(algo, env, safety_layer)
     trainer = _make_train(config)
@@ -225,3 +225,37 @@ def test_reward_terms_split_the_return_as_a_step_by_step_reference():
     np.testing.assert_allclose(split["abs_action"], abs_sum / count, rtol=1e-5)
     np.testing.assert_allclose(split["at_bound"], bound / count, rtol=1e-5)
     assert 0 < split["at_bound"] < 1
+
+
+def test_evaluate_says_it_compiles_and_what_its_video_shows(run_dir, tmp_path):
+    """evaluate.py says that it compiles before each compile, prints its figures at 5 significant digits, and its
+    video line states the steps the video shows, which end where the episode does (an inverted pendulum falls
+    within its 100 steps; --video-steps asks for more); the .mp4 comes without JAX's os.fork() warning (issue 47)."""
+    import importlib.util
+    import re
+
+    from spgjax.render import check_renderer
+
+    if check_renderer() is not None or not all(importlib.util.find_spec(n) for n in ("imageio", "imageio_ffmpeg")):
+        pytest.skip("no offscreen renderer, or no imageio-ffmpeg, for an .mp4")
+    video = tmp_path / "episode.mp4"
+    done = subprocess.run(EVALUATE + ["--run", str(run_dir), "--video", str(video), "--width", "64", "--height", "48",
+                                      "--video-steps", "200"], cwd=ROOT, env=child_env(), text=True,
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # one stream: the lines' order
+    assert done.returncode == 0, done.stdout
+    lines = done.stdout.splitlines()
+    compiling = [i for i, line in enumerate(lines)
+                 if re.fullmatch(r"evaluate\.py: compiling .+ \(about \d+ s the first time\) \.\.\.", line)]
+    table = next(i for i, line in enumerate(lines) if "return mean" in line)
+    assert len(compiling) == 2 and compiling[0] < table < compiling[1], done.stdout  # the evaluation, the replay
+    assert "os.fork()" not in done.stdout and video.exists(), done.stdout
+    for line in lines[table + 1:table + 4]:  # seeds 0 and 1, then all
+        for figure in line.split()[1:]:
+            assert len(figure.lstrip("-").replace(".", "").lstrip("0")) <= 5, line
+    wrote = next(line for line in lines if line.startswith("evaluate.py: wrote"))
+    shown = re.search(r"\((\d+) frames, seed 0, episode 0: (\d+) steps, the whole episode \(it ended at step (\d+)\), "
+                      r"return ([\d.]+) ", wrote)
+    assert shown, wrote
+    frames, steps, ended, episode_return = int(shown[1]), int(shown[2]), int(shown[3]), float(shown[4])
+    # The reset's frame and one per step; inverted_pendulum's reward is 1 a step, so its return counts the steps.
+    assert frames == steps + 1 and ended == steps < 100 and episode_return == steps, wrote

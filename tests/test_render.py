@@ -134,16 +134,24 @@ def test_write_gif(tmp_path):
 
 
 def test_write_mp4(tmp_path):
+    import warnings
+
     imageio = pytest.importorskip("imageio.v2")
     pytest.importorskip("imageio_ffmpeg")
     path = tmp_path / "clip.mp4"
-    render.write_video(path, _frames(6), fps=20)
-    reader = imageio.get_reader(path)
-    try:
-        assert reader.count_frames() == 6
-        assert reader.get_meta_data()["fps"] == pytest.approx(20.0)
-    finally:
-        reader.close()
+    jax.devices()  # JAX's backends up: they install its os.fork() warning, which imageio-ffmpeg's start of ffmpeg hits
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        render.write_video(path, _frames(6), fps=20)
+    assert not [w for w in caught if "os.fork()" in str(w.message)]  # write_video silences that one (issue 47)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", r"os\.fork\(\) was called", RuntimeWarning)  # the reader starts ffmpeg too
+        reader = imageio.get_reader(path)
+        try:
+            assert reader.count_frames() == 6
+            assert reader.get_meta_data()["fps"] == pytest.approx(20.0)
+        finally:
+            reader.close()
     assert sorted(os.listdir(tmp_path)) == ["clip.mp4"]
 
 

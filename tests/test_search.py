@@ -9,7 +9,8 @@ from helpers import probe_config
 from spgjax.agents.offpolicy import spg_actor_loss
 from spgjax.networks import make_networks
 from spgjax.replay import Transition
-from spgjax.search import linear_schedule, search_rounds, spg_search
+from spgjax.ops import linear_schedule
+from spgjax.search import search_rounds, spg_search
 
 A = 3
 W = np.random.default_rng(0).normal(size=(4, A)).astype(np.float32)

@@ -153,7 +153,7 @@ def test_evaluation_ignores_steps_after_the_episode_ended():
 
 def test_seeds_of_a_sweep_must_share_their_step():
     """The named-axis branches (warm-up, TD3's delay) are exact only while every seed is at the same step."""
-    from spgjax.training.offpolicy import check_seeds_in_step
+    from spgjax.training.base import check_seeds_in_step
 
     check_seeds_in_step(np.array([400, 400]), np.array([201, 201]))
     with pytest.raises(ValueError, match="num_updates.*201, 202"):

@@ -22,14 +22,20 @@ computed and nowhere else.
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+import dataclasses
+from typing import Any, Callable, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
 import optax
 from flax import struct
 
+from spgjax.config import HParams
 from spgjax.trees import get_path, set_path
+
+# HParams is a plain frozen dataclass (config.py imports no JAX); registered here, below every agent and loop, as
+# a pytree so that it is carried, traced and vmapped inside agent and training states.
+jax.tree_util.register_dataclass(HParams, data_fields=[f.name for f in dataclasses.fields(HParams)], meta_fields=[])
 
 
 @struct.dataclass
@@ -55,7 +61,7 @@ Metrics = dict[str, Metric]
 class Agent(NamedTuple):
     """What a training loop needs of an algorithm (module docstring)."""
 
-    init: Callable[[jax.Array, Any], Any]
+    init: Callable[[jax.Array, Any], Any]  # the state has ``num_updates`` (AgentStateProtocol)
     act: Callable[[Any, jax.Array, jax.Array, jax.Array], tuple[jax.Array, Metrics]]
     update: Callable[[Any, Any, jax.Array, Any, jax.Array], tuple[Any, Metrics, jax.Array]]
     networks: Any  # the algorithm's networks (pure functions), for tests, benchmarks and drawing
@@ -68,6 +74,37 @@ class Agent(NamedTuple):
     # reads, and nothing else: what an exported policy file holds (spgjax.policy). tests/test_policy.py checks,
     # for every kind of agent state, that the policy is unchanged when every other field is zeroed.
     policy_fields: tuple[str, ...] = ("actor_params",)
+
+
+class OnPolicyAgent(NamedTuple):
+    """What the on-policy loop (training/onpolicy.py) needs of an algorithm: it collects rollouts with ``sample``,
+    values them with ``value`` (and ``cost_value``) and learns from each with ``learn``.
+
+        init(key, hparams) -> state                       the state has ``num_updates`` (AgentStateProtocol)
+        sample(state, obs [N, O], key) -> (action [N, A] unclipped, log_prob [N])
+        act(state, obs [N, O]) -> action [N, A]            the deterministic policy as the env receives it
+        value(state, obs [N, O]) -> V(s) [N]
+        cost_value: (state, obs) -> V^c(s) [N] of a Lagrangian agent, or None
+        learn(state, rollout, hparams, key) -> (state, metrics)
+    """
+
+    init: Callable
+    sample: Callable
+    act: Callable
+    value: Callable
+    cost_value: Callable | None
+    learn: Callable
+    # As ``Agent.learning_rates``.
+    learning_rates: dict
+    # The state fields ``act`` reads (as ``Agent.policy_fields``): for PPO the policy and the observation statistics.
+    policy_fields: tuple[str, ...] = ("policy_params", "obs_stats")
+
+
+class AgentStateProtocol(Protocol):
+    """What the loops and the run folder read of any agent's state (both protocols'): its gradient steps, which the
+    seeds of one sweep share (``training.base.check_seeds_in_step``). Everything else is the algorithm's own."""
+
+    num_updates: jax.Array  # int32
 
 
 class ReadsThrough:

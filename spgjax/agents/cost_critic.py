@@ -1,4 +1,5 @@
-"""The cost critic Q^c(s, a) that the cost-aware agents share (the Lagrangian methods, Safe-SPG).
+"""The cost critic Q^c(s, a) that the cost-aware agents share (the Lagrangian methods, Safe-SPG), and their
+skeleton (``make_cost_aware``: the reward side's update beside the cost critic's).
 
 It has its own network (the reward critic's layout, one head), Adam optimiser and target, and is fitted on
 
@@ -19,6 +20,7 @@ from flax import struct
 
 from spgjax import ops
 from spgjax.agents.base import Metrics, gradient_step, init_optimizer, metric
+from spgjax.agents.offpolicy import AlgoSpec, gaussian_act, init_agent, make_update, target_action
 from spgjax.config import TrainConfig
 from spgjax.networks import Networks, make_networks
 from spgjax.replay import Transition
@@ -83,3 +85,64 @@ def make_cost_critic(config: TrainConfig, env) -> CostCritic:
         return state.replace(target_params=ops.polyak(state.params, state.target_params, rate))
 
     return CostCritic(networks=networks, init=init, update=update, follow=follow)
+
+
+# The learning rates of a cost-aware state (fields agent and cost_critic) and the optimiser states that carry them.
+COST_AWARE_RATES = {"actor_lr": "agent.actor_opt_state", "critic_lr": "agent.critic_opt_state",
+                    "cost_critic_lr": "cost_critic.opt_state"}
+
+
+class CostAware(NamedTuple):
+    """The skeleton of a cost-aware off-policy agent (the Lagrangian methods, Safe-SPG): the reward side's update
+    (``offpolicy.make_update``) beside a cost critic, over a state with the fields ``agent`` (the reward side's)
+    and ``cost_critic``; the agent adds what is its own (a multiplier, a search)."""
+
+    networks: Networks  # the reward side's
+    cost_critic: CostCritic
+    spec: Any  # offpolicy.AlgoSpec of the reward side
+    # (key, hparams) -> (reward side's state, cost critic's state)
+    init: Callable[[jax.Array, Any], tuple[Any, CostCriticState]]
+    update: Callable[..., tuple[Any, Metrics, jax.Array]]  # Agent.update over the whole state
+    act: Callable[..., tuple[jax.Array, Metrics]]  # Agent.act: the reward side's Gaussian exploration
+
+
+def make_cost_aware(config: TrainConfig, env, seed_axis: str | None, actor_loss: Callable[[Networks, Networks], Any],
+                    context: Callable[[Any, CostCriticState], dict], follows: Callable[[Any, Metrics], jax.Array] | None
+                    = None, actor_metrics: tuple[str, ...] = ("saturated",), actor_warmup: int = 0) -> CostAware:
+    """The reward side of ``config`` (networks, TD3's delay and smoothing where the registry's settings have them)
+    with the actor loss ``actor_loss(networks, cost_networks)`` and a cost critic. One update:
+
+        mu'(s') (the reward side's target action, TD3's smoothing where it is on)
+        -> the cost critic's Adam step on y_c = c + gamma_c (1 - d) Q^c'(s', mu'(s'))
+        -> the reward side's update, its actor loss given ``context(state, cost critic's new state)``
+        -> the cost critic's target follows at tau x ``follows(reward side's new state, its metrics)``
+           (default: the actor loss's weight, so whenever the actor's target does, TD3's delay included)
+    """
+    networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
+                             config.critic_action_layer, config.num_critics)
+    cost_critic = make_cost_critic(config, env)
+    spec = AlgoSpec(config.algo, actor_loss(networks, cost_critic.networks), target_smoothing=config.target_smoothing,
+                    policy_delay=config.policy_delay, actor_metrics=actor_metrics, actor_warmup=actor_warmup)
+    reward_update = make_update(spec, networks, seed_axis)
+    base_act = gaussian_act(networks)
+
+    def init(key: jax.Array, hparams):
+        agent_key, cost_key = jax.random.split(key)
+        return (init_agent(agent_key, networks, hparams.actor_lr, hparams.critic_lr),
+                cost_critic.init(cost_key, hparams.cost_critic_lr))
+
+    def update(state, batch: Transition, weights: jax.Array, hparams, key: jax.Array):
+        cost_key, reward_key = jax.random.split(key)
+        next_action = target_action(networks, spec, state.agent, batch, hparams, cost_key)
+        cost_state, cost_metrics = cost_critic.update(state.cost_critic, batch, weights, next_action,
+                                                      hparams.cost_gamma)
+        agent, metrics, priorities = reward_update(state.agent, batch, weights, hparams, reward_key,
+                                                   context(state, cost_state))
+        rate = metrics["actor_loss"].weight if follows is None else follows(agent, metrics)
+        cost_state = cost_critic.follow(cost_state, hparams.tau * rate)
+        return state.replace(agent=agent, cost_critic=cost_state), {**metrics, **cost_metrics}, priorities
+
+    def act(state, obs: jax.Array, key: jax.Array | None = None, noise_std=None):
+        return base_act(state.agent, obs, key, noise_std)
+
+    return CostAware(networks=networks, cost_critic=cost_critic, spec=spec, init=init, update=update, act=act)

@@ -19,7 +19,7 @@ from spgjax.agents.base import Agent, Metrics, gradient_step, init_optimizer, me
 from spgjax.config import TrainConfig
 from spgjax.networks import Networks, make_networks
 from spgjax.replay import Transition
-from spgjax.search import SearchResult, linear_schedule, search_rounds, spg_search
+from spgjax.search import SearchResult, search_rounds, spg_search
 
 
 @struct.dataclass
@@ -128,7 +128,7 @@ def spg_actor_loss(networks: Networks, num_samples: int, rounds: int, search_cri
     def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context=None):
         del context
         policy, penalty, values = actor_outputs(networks, actor_params, batch.obs, hparams)  # [B, A]
-        sigma2 = linear_schedule(hparams.sigma2_start, hparams.sigma2_end, hparams.sigma2_decay_steps,
+        sigma2 = ops.linear_schedule(hparams.sigma2_start, hparams.sigma2_end, hparams.sigma2_decay_steps,
                                  num_updates.astype(jnp.float32))
         noise = jax.random.normal(key, (policy.shape[0], num_samples, policy.shape[1]))
         found = batched_search(networks, search_critic_params, batch.obs, policy, batch.action, noise, sigma2, rounds,

@@ -15,7 +15,7 @@ clip(mu(s), -1, 1). Brax's PPO squashes with tanh instead, which a side-by-side 
 from __future__ import annotations
 
 import math
-from typing import Callable, NamedTuple, Sequence
+from typing import Sequence
 
 import chex
 import flax.linen as nn
@@ -25,8 +25,8 @@ import optax
 from flax import struct
 
 from spgjax import ops
-from spgjax.agents.base import init_optimizer, make_optimizer, metric
-from spgjax.agents.lagrangian import MultiplierState, init_multiplier, record_episodes, step_multiplier
+from spgjax.agents.base import OnPolicyAgent, init_optimizer, make_optimizer, metric
+from spgjax.agents.multiplier import MultiplierState, init_multiplier, record_episodes, step_multiplier
 from spgjax.normalization import RunningStats, init_stats, normalize, update as update_stats
 
 
@@ -110,17 +110,8 @@ class Rollout:
     episode_cost: jax.Array | None = None  # [T, N], valid where ended
 
 
-class PPO(NamedTuple):
-    init: Callable  # (key, hparams) -> PPOState
-    sample: Callable  # (state, obs [N, O], key) -> (action [N, A] unclipped, log_prob [N])
-    act: Callable  # (state, obs) -> clip(mu(s), -1, 1), the deterministic policy
-    value: Callable  # (state, obs) -> V(s)
-    cost_value: Callable | None  # PPO-Lag: (state, obs) -> V^c(s); None for PPO
-    learn: Callable  # (state, rollout, hparams, key) -> (state, metrics: name -> agents.base.Metric)
-    # Traced learning rates and the optimiser states that carry them (agents.base.Agent.learning_rates).
-    learning_rates: dict
-    # The state fields ``act`` reads (agents.base.Agent.policy_fields): the policy and the observation statistics.
-    policy_fields: tuple[str, ...] = ("policy_params", "obs_stats")
+# PPO's agent is an on-policy agent (agents.base.OnPolicyAgent: init, sample, act, value, cost_value, learn).
+PPO = OnPolicyAgent
 
 
 LEARNING_RATES = {"actor_lr": "policy_opt_state", "critic_lr": "value_opt_state"}

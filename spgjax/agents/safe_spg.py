@@ -29,13 +29,11 @@ from flax import struct
 
 from spgjax import ops
 from spgjax.agents.base import Agent, ReadsThrough
-from spgjax.agents.cost_critic import CostCriticState, make_cost_critic
-from spgjax.agents.offpolicy import (AgentState, AlgoSpec, actor_outputs, gaussian_act, init_agent, make_update,
-                                     spgr_loss, state_scorer, target_action)
+from spgjax.agents.cost_critic import COST_AWARE_RATES, CostCriticState, make_cost_aware
+from spgjax.agents.offpolicy import AgentState, actor_outputs, spgr_loss, state_scorer
 from spgjax.config import TrainConfig
-from spgjax.networks import Networks, make_networks
-from spgjax.replay import Transition
-from spgjax.search import linear_schedule, safe_spg_search, search_rounds
+from spgjax.networks import Networks
+from spgjax.search import safe_spg_search, search_rounds
 
 
 @struct.dataclass
@@ -47,7 +45,7 @@ class SafeSPGState(ReadsThrough):
 def safe_margins(hparams, num_updates: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(delta1, delta2) after ``num_updates`` updates: delta1 = kappa delta2 (eq. 5.10), kappa linear from
     kappa_start to kappa_end over kappa_decay_steps, delta2 = safe_delta1 / kappa_start."""
-    kappa = linear_schedule(hparams.kappa_start, hparams.kappa_end, hparams.kappa_decay_steps,
+    kappa = ops.linear_schedule(hparams.kappa_start, hparams.kappa_end, hparams.kappa_decay_steps,
                             num_updates.astype(jnp.float32))
     delta2 = hparams.safe_delta1 / hparams.kappa_start
     return kappa * delta2, delta2
@@ -74,7 +72,7 @@ def safe_actor_loss(networks: Networks, cost_networks: Networks, config: TrainCo
 
     def loss(actor_params, critic_params, search_critic_params, batch, hparams, num_updates, key, context):
         policy, penalty, values = actor_outputs(networks, actor_params, batch.obs, hparams)  # [B, A]
-        sigma2 = linear_schedule(hparams.sigma2_start, hparams.sigma2_end, hparams.sigma2_decay_steps,
+        sigma2 = ops.linear_schedule(hparams.sigma2_start, hparams.sigma2_end, hparams.sigma2_decay_steps,
                                  num_updates.astype(jnp.float32))
         delta1, delta2 = safe_margins(hparams, num_updates)
         noise = jax.random.normal(key, (policy.shape[0], num_samples, policy.shape[1]))
@@ -97,41 +95,23 @@ def safe_actor_loss(networks: Networks, cost_networks: Networks, config: TrainCo
 
 def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
     """Safe-SPG as an ``Agent`` for ``env`` (a ``VecEnv`` with costs)."""
-    networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
-                             config.critic_action_layer, config.num_critics)
-    cost_critic = make_cost_critic(config, env)
-    spec = AlgoSpec(config.algo, safe_actor_loss(networks, cost_critic.networks, config),
-                    target_smoothing=config.target_smoothing, policy_delay=config.policy_delay,
-                    actor_metrics=("improved", "cost_rejected", "qc_astar", "delta1", "saturated"),
-                    actor_warmup=config.actor_warmup_updates)
-    reward_update = make_update(spec, networks, seed_axis)
-    base_act = gaussian_act(networks)
+
+    def follows(agent, metrics):
+        """The cost critic's target follows when the actor's does, and at every update of the actor's warm-up."""
+        rate = metrics["actor_loss"].weight
+        if config.actor_warmup_updates:
+            rate = jnp.maximum(rate, (agent.num_updates <= config.actor_warmup_updates).astype(jnp.float32))
+        return rate
+
+    # The search reads the cost critic before its step (the reward critic's likewise, offpolicy.make_update).
+    side = make_cost_aware(config, env, seed_axis, lambda networks, cost: safe_actor_loss(networks, cost, config),
+                           context=lambda state, _: dict(cost_critic_params=state.cost_critic.params),
+                           follows=follows, actor_metrics=("improved", "cost_rejected", "qc_astar", "delta1", "saturated"),
+                           actor_warmup=config.actor_warmup_updates)
 
     def init(key: jax.Array, hparams) -> SafeSPGState:
-        agent_key, cost_key = jax.random.split(key)
-        return SafeSPGState(agent=init_agent(agent_key, networks, hparams.actor_lr, hparams.critic_lr),
-                            cost_critic=cost_critic.init(cost_key, hparams.cost_critic_lr))
+        agent, cost_critic = side.init(key, hparams)
+        return SafeSPGState(agent=agent, cost_critic=cost_critic)
 
-    def update(state: SafeSPGState, batch: Transition, weights: jax.Array, hparams, key: jax.Array):
-        cost_key, reward_key = jax.random.split(key)
-        # mu'(s'), with TD3's smoothing where --target-smoothing is on (off for SPG).
-        next_action = target_action(networks, spec, state.agent, batch, hparams, cost_key)
-        # The search reads the cost critic before its step (the reward critic's likewise, offpolicy.make_update).
-        context = dict(cost_critic_params=state.cost_critic.params)
-        cost_state, cost_metrics = cost_critic.update(state.cost_critic, batch, weights, next_action,
-                                                      hparams.cost_gamma)
-        agent, metrics, priorities = reward_update(state.agent, batch, weights, hparams, reward_key, context)
-        # The cost critic's target follows when the actor's does, and at every update of the actor's warm-up.
-        follows = metrics["actor_loss"].weight
-        if config.actor_warmup_updates:
-            follows = jnp.maximum(follows, (agent.num_updates <= config.actor_warmup_updates).astype(jnp.float32))
-        cost_state = cost_critic.follow(cost_state, hparams.tau * follows)
-        return state.replace(agent=agent, cost_critic=cost_state), {**metrics, **cost_metrics}, priorities
-
-    def act(state: SafeSPGState, obs: jax.Array, key: jax.Array | None = None, noise_std=None):
-        return base_act(state.agent, obs, key, noise_std)
-
-    return Agent(init=init, act=act, update=update, networks=networks,
-                 learning_rates={"actor_lr": "agent.actor_opt_state", "critic_lr": "agent.critic_opt_state",
-                                 "cost_critic_lr": "cost_critic.opt_state"},
+    return Agent(init=init, act=side.act, update=side.update, networks=side.networks, learning_rates=COST_AWARE_RATES,
                  policy_fields=("agent.actor_params",))

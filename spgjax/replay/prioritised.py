@@ -28,7 +28,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from spgjax.replay.base import ReplayBuffer, ReplayState, SampleInfo, Transition, empty_storage, ring_add
-from spgjax.search import linear_schedule
+from spgjax.ops import linear_schedule
 
 
 @struct.dataclass

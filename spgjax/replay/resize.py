@@ -1,5 +1,6 @@
-"""A replay buffer's capacity changed, for a run extended to more steps: the one place that knows every buffer's
-layout (the ring storage of ``base`` and the sum tree of ``prioritised``)."""
+"""A replay buffer's size: its bytes before it is allocated, and its capacity changed for a run extended to more
+steps. The one place that knows every buffer's layout (the ring storage of ``base`` and the sum tree of
+``prioritised``)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,14 @@ import jax
 import jax.numpy as jnp
 
 from spgjax.replay.base import ReplayState
-from spgjax.replay.prioritised import PrioritisedState, pad_tree
+from spgjax.replay.prioritised import PrioritisedState, _tree_size, pad_tree
+
+
+def replay_bytes(config, obs_size: int, action_size: int, num_constraints: int = 0) -> int:
+    """The bytes of a run's replay buffers (``config``: a TrainConfig; all its seeds), before they are allocated."""
+    per_transition = 4 * (2 * obs_size + action_size + 3 + num_constraints)  # reward, terminated, cost
+    tree = 4 * 2 * _tree_size(config.replay_capacity) if config.per else 0  # float32 levels: about 2P
+    return config.seeds * (config.replay_capacity * per_transition + tree)
 
 
 def pad_capacity(state: ReplayState, capacity: int, shrink: bool = False) -> ReplayState:

@@ -13,13 +13,16 @@ JAX at module level.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
 import json
 import math
 import os
+import shutil
 from typing import Any, Sequence
 
-from spgjax.config import HParams, TrainConfig, from_dict
+from spgjax.config import ConfigError, HParams, TrainConfig, from_dict
 
 # Fields that checkpoints of older versions lack, restored from the template where absent: the replay's cost
 # fields (zeros: a resumed reward-only run never reads them) and the cost hyperparameters (the template holds
@@ -58,26 +61,76 @@ def strict_json(data: Any, path: str = "") -> tuple[Any, list[str]]:
     return data, []
 
 
+class DiskFull(OSError):
+    """The run folder's disk cannot take what the run writes next (the message: one line saying what to free)."""
+
+
+def is_disk_full(err: BaseException) -> bool:
+    """Whether ``err`` (or what it was raised from) is a full disk or quota: OSError ENOSPC or EDQUOT, or orbax's
+    and tensorstore's wording of it."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        if isinstance(err, OSError) and err.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        if "No space left on device" in str(err) or "Disk quota exceeded" in str(err):
+            return True
+        err = err.__cause__ or err.__context__
+    return False
+
+
+def check_room(out: str, needed: int, then: str) -> None:
+    """DiskFull unless ``out``'s disk has ``needed`` bytes free, its line saying what to free and ``then``."""
+    free = shutil.disk_usage(out).free
+    if free < needed:
+        mib = 2**20
+        raise DiskFull(f"the disk of {out} has {free / mib:.1f} MiB free and the run's next checkpoint needs about "
+                       f"{needed / mib:.1f} MiB: free at least {(needed - free) / mib:.1f} MiB there, then {then}")
+
+
+def disk_full_message(err: OSError, out: str) -> str | None:
+    """The one line for a full disk (``DiskFull``'s own, or one for any other write that met it), or None where
+    ``err`` is something else."""
+    if isinstance(err, DiskFull):
+        return str(err)
+    if not is_disk_full(err):
+        return None
+    return (f"the disk of {out} is full ({err.strerror or err}); free some space, then continue with: python "
+            f"experiments/run.py --resume {out}")
+
+
+def _written_whole(path: str, write) -> None:
+    """``write(file)`` into ``path.tmp``, renamed over ``path``; the temporary file is removed if anything fails (a
+    full disk), so that nothing but the previous ``path`` is left."""
+    tmp = path + ".tmp"
+    try:
+        with open(tmp, "w", newline="") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
 def write_json(path: str, data: Any) -> None:
     if is_writer():
-        tmp = path + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(data, f, indent=2, allow_nan=False)
-        os.replace(tmp, path)
+        _written_whole(path, lambda f: json.dump(data, f, indent=2, allow_nan=False))
 
 
 def write_rows(path: str, rows: list[dict[str, Any]], columns: Sequence[str]) -> None:
     if not is_writer():
         return
-    tmp = path + ".tmp"
     # A row read back from an older run's file may have columns this version does not log: kept, at the end.
     columns = list(columns) + [c for row in rows for c in row if c not in columns]
     columns = list(dict.fromkeys(columns))
-    with open(tmp, "w", newline="") as f:
+
+    def write(f):
         writer = csv.DictWriter(f, fieldnames=columns, restval="")
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(tmp, path)
+
+    _written_whole(path, write)
 
 
 def checkpoint_steps(out: str) -> list[int]:
@@ -108,3 +161,56 @@ def history(config_path: str, changed: dict[str, float] | None) -> dict[str, Any
     if changed:
         entries.append({"hparams": changed})
     return {"history": entries} if entries else {}
+
+
+def restore_state(checkpointer, step: int, template, config: TrainConfig, changed_hparams: dict[str, float] | None,
+                  learning_rates: dict[str, str]):
+    """The checkpoint at ``step`` restored into ``template``'s structure (a seed-vmapped training state). A run
+    extended to more steps may have a larger replay buffer (its capacity is min(--buffer-size, --steps)): the
+    checkpoint is read at the size it was saved with and padded (``replay.pad_capacity``). Changed traced
+    hyperparameters are applied (``training.base.with_hparams``; ``learning_rates``: the agent's)."""
+    from spgjax.replay import pad_capacity
+    from spgjax.training.base import with_hparams
+
+    # The replay capacity it was saved with: the length of its stored rewards (after the seed axis).
+    shape = checkpointer.saved_shape(step, ("replay", "data", "reward"))
+    saved = None if shape is None else int(shape[1])
+    if saved is not None and saved != config.replay_capacity:
+        like = template.replace(replay=pad_capacity(template.replay, saved, shrink=True))
+        state = checkpointer.restore(like, step, OPTIONAL_FIELDS)
+        state = state.replace(replay=pad_capacity(state.replay, config.replay_capacity))
+    else:
+        state = checkpointer.restore(template, step, OPTIONAL_FIELDS)
+    return with_hparams(state, changed_hparams, learning_rates) if changed_hparams else state
+
+
+def restore_newest(checkpointer, template, config: TrainConfig, changed_hparams: dict[str, float] | None,
+                   learning_rates: dict[str, str]) -> tuple[Any, int, list[str]]:
+    """(state, step, lines) from the newest checkpoint that restores (``restore_state``). Newer ones that do not
+    (a truncated or overwritten file, zeroed metadata) are set aside (``Checkpointer.set_aside``), each named in
+    one of ``lines``, once an older one has restored: if none does, the failure is not the checkpoints' (a state
+    of another shape, say), nothing is renamed, and the error is a ConfigError naming the newest's failure."""
+    import logging
+
+    # A damaged checkpoint fails in many of orbax's concurrent reads at once; the first is reported here and the
+    # others reach asyncio's "Task exception was never retrieved" log (thousands of lines, some after the restore
+    # returned), not the user's concern.
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL)
+    steps = checkpointer.all_steps()[::-1]
+    failures = []
+    from spgjax._quiet import silenced
+
+    for step in steps:
+        try:
+            # Silenced: a damaged file also makes tensorstore's callbacks print "Event loop is closed" tracebacks
+            # by the hundred from orbax's closed event loop; the failure itself is raised and reported below.
+            with silenced():
+                state = restore_state(checkpointer, step, template, config, changed_hparams, learning_rates)
+        except Exception as err:  # orbax and tensorstore raise many kinds for a damaged file
+            failures.append((step, f"{type(err).__name__}: {(str(err).splitlines() or [''])[0][:160]}"))
+            continue
+        lines = [f"checkpoint {bad} cannot be restored ({why}); set aside as {checkpointer.set_aside(bad)}; resuming "
+                 f"from step {step}" for bad, why in failures]
+        return state, step, lines
+    raise ConfigError(f"no checkpoint of {checkpointer.directory} can be restored: damaged, or not of this run's "
+                      f"state (step {failures[0][0]}: {failures[0][1]})")

@@ -8,6 +8,7 @@ import itertools
 import json
 import os
 import sys
+import tempfile
 import time
 from typing import Any, NamedTuple, Sequence
 
@@ -15,6 +16,7 @@ from spgjax.cli import build_parser, config_overrides
 from spgjax.config import (HPARAM_FIELDS, TRAIN_FIELDS, ConfigError, HParams, TrainConfig, _flag, from_dict,
                            resolve)
 from spgjax.run.folder import checkpoint_steps, read_config
+from spgjax.run.lock import LOCK_FILE, live_holder
 
 
 class Plan(NamedTuple):
@@ -97,13 +99,30 @@ def prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> P
         if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
             raise ConfigError(f"--process-id must be in 0..{args.num_processes - 1} and --num-processes at least 1")
         distributed = (args.coordinator, args.num_processes, args.process_id)
+    if args.devices is not None and args.devices < 1:
+        raise ConfigError(f"--devices {args.devices} must be at least 1")
+    for flag, path in (("--out", args.out), ("--resume", args.resume), ("--init-from", args.init_from)):
+        check_path(flag, path)
     overrides = config_overrides(args)
     if args.preset is not None and args.preset not in presets:
         raise ConfigError(f"unknown --preset {args.preset!r}; valid: {', '.join(sorted(presets)) or 'none'}")
     notes: list[str] = []
     if args.resume is not None:
         return prepare_resume(args, overrides, distributed, notes)
-    config, hparams = resolve(overrides, presets.get(args.preset) if args.preset else None, notes)
+    preset = presets.get(args.preset) if args.preset else None
+    if preset and preset.get("algo") and args.algo is not None and args.algo != preset["algo"]:
+        same = sorted(name for name, settings in presets.items() if settings.get("algo") == args.algo)
+        raise ConfigError(f"--preset {args.preset} is for --algo {preset['algo']}, not --algo {args.algo} (its "
+                          f"settings are that algorithm's); drop --algo"
+                          + (f", or choose a preset of {args.algo}: {', '.join(same)}" if same else
+                             f" (no preset is for {args.algo})"))
+    if args.init_parts is not None and args.init_from is None:
+        raise ConfigError(f"--init-parts {args.init_parts!r} names the parts to take from --init-from RUN_DIR, which "
+                          "is not given; add --init-from, or drop --init-parts")
+    config, hparams = resolve(overrides, preset, notes)
+    if preset and preset.get("init_parts") and config.init_from is None:
+        notes.append(f"--preset {args.preset} takes --init-parts {preset['init_parts']} from an earlier stage's run, "
+                     "and no --init-from is given: this run starts from fresh networks")
     grid = parse_grid(args.grid) if args.grid else None
     if grid:
         grid_cells(config, hparams, grid)  # every combination valid, before anything is written
@@ -121,7 +140,14 @@ def prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> P
     # Under jax.distributed only process 0 checks: the others may find the folder it has just begun.
     first_process = distributed is None or distributed[2] == 0
     resuming = False
-    if first_process and os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
+    holder = live_holder(out) if first_process and os.path.isdir(out) else None
+    if holder is not None:  # a run in progress there (another command started a moment before this one)
+        raise ConfigError(f"--out {out!r} is in use by pid {holder['pid']} on {holder['host']}; choose a new folder")
+    # A lock left by a killed process does not count (the runner takes it over), nor a temporary file a write
+    # killed midway left (every file is written to NAME.tmp and renamed).
+    left = {name for name in os.listdir(out) if name != LOCK_FILE and not name.endswith(".tmp")} \
+        if os.path.isdir(out) else set()
+    if first_process and os.path.exists(out) and (not os.path.isdir(out) or left):
         saved = read_config(out) if os.path.isdir(out) else None
         if saved is None or checkpoint_steps(out) or os.path.exists(os.path.join(out, "summary.json")):
             raise ConfigError(f"--out {out!r} already exists and is not empty; choose a new folder, or --resume it")
@@ -131,8 +157,45 @@ def prepare(argv: Sequence[str] | None, presets: dict[str, dict[str, Any]]) -> P
         # The same command on a folder stopped before its first checkpoint: start it again there.
         notes.append(f"{out} holds this run, stopped before its first checkpoint: starting it again")
         resuming = True
+    if first_process:
+        check_writable("--out", out)
     return Plan(config, hparams, out, resuming, args.quiet, _outputs(args), args.devices, distributed, notes, {},
                 grid)
+
+
+def check_path(flag: str, path: str | None) -> None:
+    """ConfigError for a folder name that the run could not use: empty, with a NUL byte, or not valid UTF-8 (a
+    name decoded from invalid bytes holds lone surrogates; orbax, JSON and TensorBoard write only UTF-8 names)."""
+    if path is None:
+        return
+    if not path:
+        raise ConfigError(f"{flag} is empty; give a folder")
+    if "\0" in path:
+        raise ConfigError(f"{flag} {path!r} holds a NUL byte")
+    try:
+        path.encode("utf-8")
+    except UnicodeEncodeError:
+        raise ConfigError(f"{flag} {path!r} is not valid UTF-8 (the bytes shown as \\udcXX); choose a UTF-8 "
+                          "folder name") from None
+    too_long = [part for part in path.split(os.sep) if len(os.fsencode(part)) > 255]  # NAME_MAX
+    if too_long:
+        raise ConfigError(f"{flag}: the name {too_long[0][:40]!r}... is longer than 255 bytes")
+
+
+def check_writable(flag: str, folder: str) -> None:
+    """ConfigError unless ``folder`` is, or can be made, a writable folder: its nearest existing ancestor must be a
+    folder in which a folder can be made. That is tried (a hidden folder made and removed at once), since
+    permissions do not tell it: root passes os.access anywhere, and /proc or a read-only mount refuse root too."""
+    ancestor = os.path.abspath(folder)
+    while not os.path.lexists(ancestor):
+        ancestor = os.path.dirname(ancestor)
+    if not os.path.isdir(ancestor):
+        raise ConfigError(f"{flag} {folder!r} cannot be made: {ancestor!r} is a file, not a folder")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".spgjax-write-check-", dir=ancestor))
+    except OSError as err:
+        raise ConfigError(f"{flag} {folder!r} cannot be made: no folder can be made in {ancestor!r} "
+                          f"({err.strerror or type(err).__name__})") from None
 
 
 def _outputs(args) -> dict[str, bool]:
@@ -170,6 +233,8 @@ def prepare_resume(args, overrides: dict[str, Any], distributed, notes: list[str
     # it extends was set to, so its first part is the same whatever the new length.
     new_config, new_hparams = resolve({**dataclasses.asdict(config), **dataclasses.asdict(hparams), "steps": steps,
                                        **hp_overrides})
+    if distributed is None or distributed[2] == 0:
+        check_writable("--resume", out)  # checkpoints, metrics and the summary are written there
     changed = {k: getattr(new_hparams, k) for k in HPARAM_FIELDS if getattr(new_hparams, k) != getattr(hparams, k)}
     if changed:
         notes.append("changed on resume: " + ", ".join(f"--{_flag(k)} {v:g}" for k, v in changed.items()))

@@ -25,6 +25,17 @@ class StopRequest:
         self.signum: int | None = None
         self.training = False  # set once the first chunk has started: from then on a stop saves first
         self.message = ""  # what the line printed on an immediate stop says about the folder
+        self.cleanup: list = []  # what must run on every way out, os._exit's included (the run folder's lock)
+
+    def run_cleanup(self) -> None:
+        while self.cleanup:
+            self.cleanup.pop()()
+
+    def exit_now(self, code: int):
+        """``os._exit(code)`` after the cleanup (see the class docstring for why not a return)."""
+        self.run_cleanup()
+        sys.stderr.flush()
+        os._exit(code)
 
     def install(self) -> None:
         # Its own copy of stderr: while brax and MuJoCo load, fd 2 points at /dev/null (_quiet.silenced).
@@ -41,7 +52,7 @@ class StopRequest:
         if self.signum is not None or not self.training:
             self._say(f"\nrun.py: {name}: stopped{' before training started' if not self.training else ''}."
                       f"{(' ' + self.message) if self.message else ''}\n")
-            os._exit(SIGNAL_EXIT[signum])
+            self.exit_now(SIGNAL_EXIT[signum])
         self.signum = signum
         self._say(f"\nrun.py: {name}: stopping after the current chunk, with a checkpoint ({name} again stops at "
                   "once)\n")

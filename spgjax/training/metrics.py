@@ -1,8 +1,10 @@
 """What a chunk of training logs, shared by both training loops: ``ChunkMetrics`` and ``chunk_metrics``, which
 reduces a chunk's per-iteration outputs to it (the agent's named ``Metric``s by weight, the training episodes
-that ended, the NaN guard)."""
+that ended, the NaN guard), and ``divergence``, which reads the guard's result on the host."""
 
 from __future__ import annotations
+
+from typing import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -62,3 +64,16 @@ def traced_metric_names(names, seed_axis: str | None) -> tuple[str, ...]:
         return tuple(sorted(jax.eval_shape(names, jax.random.key(0))))
     keys = jax.random.split(jax.random.key(0), 1)
     return tuple(sorted(jax.eval_shape(jax.vmap(names, axis_name=seed_axis), keys)))
+
+
+def divergence(metrics: ChunkMetrics, members: Sequence[str]) -> str | None:
+    """The first non-finite quantity of a chunk (host arrays, member axis first), as "MEMBER: NAME is VALUE"
+    (``members``: how each is named), or None. A metric counts only where the chunk computed it (actor_loss is nan
+    by design in a chunk without actor updates, every update metric in a chunk of warm-up)."""
+    for i, member in enumerate(members):
+        if not metrics.finite[i]:
+            return f"{member}: the agent's parameters or optimiser state are not finite"
+        for name in sorted(metrics.nonfinite):
+            if metrics.nonfinite[name][i]:
+                return f"{member}: {name} is {float(metrics.agent[name][i])}"
+    return None

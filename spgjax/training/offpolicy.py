@@ -1,7 +1,7 @@
 """The training loop of the off-policy family, as a factory of pure functions (PureJaxRL's shape).
 
-``make_train(config, env=None, seed_axis=None)`` returns a ``Trainer`` whose functions are pure and
-un-jitted, so callers choose how to transform them: ``trainer.init(key, hparams)`` builds one seed's state
+``make_trainer(config, env, agent, seed_axis=None)`` returns a ``Trainer`` (training.base) whose functions are
+pure and un-jitted (``spgjax.make_train(config)`` builds the env and the agent and calls it), so callers choose how to transform them: ``trainer.init(key, hparams)`` builds one seed's state
 (the traced ``HParams`` go inside it), and ``jax.jit(jax.vmap(trainer.chunk))`` runs seeds (and traced
 hyperparameters) as one program. One chunk is ``config.eval_every`` environment steps of
 
@@ -14,19 +14,18 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Any, Callable, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.agents.base import Agent, EndedEpisodes, Metric, with_learning_rates
+from spgjax.agents.base import Agent, EndedEpisodes, Metric
 from spgjax.config import HPARAM_FIELDS, RUN_LENGTH_FIELDS, HParams, TrainConfig, run_lengths, with_run_defaults
-from spgjax.envs import VecEnv, VecEnvState, make_env
-from spgjax.ops import any_across
-from spgjax.registry import make_agent
-from spgjax.replay import ReplayBuffer, ReplayState, Transition, prioritised_replay, uniform_replay
-from spgjax.search import linear_schedule
+from spgjax.envs import VecEnv, VecEnvState
+from spgjax.ops import any_across, linear_schedule
+from spgjax.replay import ReplayState, Transition, prioritised_replay, replay_bytes, uniform_replay
+from spgjax.training.base import Trainer, hparams_to_arrays
 from spgjax.training.evaluation import EvalResult, make_evaluate
 from spgjax.training.metrics import ChunkMetrics, chunk_metrics, ended_episodes, traced_metric_names
 
@@ -43,61 +42,6 @@ class TrainState:
     env_steps: jax.Array  # int32: environment steps taken (all envs together)
 
 
-class Trainer(NamedTuple):
-    init: Callable[[jax.Array, Any], TrainState]  # (key, hparams) -> state
-    chunk: Callable[[TrainState], tuple[TrainState, ChunkMetrics]]  # config.eval_every env steps
-    chunk_of: Callable[[int], Callable[[TrainState], tuple[TrainState, ChunkMetrics]]]  # a chunk of n env steps
-    evaluate: Callable[[Any, jax.Array, int], EvalResult]  # (actor_params, key, episodes)
-    final_eval: Callable[[TrainState], EvalResult]
-    env: VecEnv
-    agent: Agent
-    networks: Any  # agent.networks
-    replay: ReplayBuffer | None  # None in the on-policy loop (nothing is replayed)
-    chunk_steps: int  # env steps of ``chunk`` (config.eval_every)
-    metric_names: Callable[[], tuple[str, ...]]  # the agent's metric names (ChunkMetrics.agent), sorted
-    # The deterministic policy as the env receives it, (agent state, obs [n, O]) -> action [n, A]: what evaluate
-    # runs and what an exported policy file (spgjax.policy) is loaded into; it reads only ``policy_fields``.
-    policy: Callable[[Any, jax.Array], jax.Array]
-    policy_fields: tuple[str, ...]  # dotted paths into the agent state (agents.base.Agent.policy_fields)
-
-
-# HParams is a plain frozen dataclass (config.py imports no JAX); registered here as a pytree so that it
-# is carried, traced and vmapped inside TrainState.
-jax.tree_util.register_dataclass(HParams, data_fields=[f.name for f in dataclasses.fields(HParams)], meta_fields=[])
-
-
-def hparams_to_arrays(hparams: HParams) -> HParams:
-    """HParams with float32 scalar leaves (the traced form carried in TrainState)."""
-    return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), hparams)
-
-
-def check_seeds_in_step(env_steps, num_updates) -> None:
-    """Raise ValueError unless every seed of a sweep (host arrays [seeds]) is at the same step.
-
-    Under a named seed axis the loop's branches (warm-up, TD3's delayed actor) are taken or skipped for all
-    seeds together (``ops.any_across``), which is exact because seeds initialised together advance in step:
-    env_steps grows by num_envs per iteration in each, and num_updates follows from it. This checks it where a
-    state enters a sweep from outside (a checkpoint, or states stacked by hand).
-    """
-    import numpy as np
-
-    for name, values in (("env_steps", env_steps), ("num_updates", num_updates)):
-        values = np.asarray(values).reshape(-1)
-        if values.size and np.any(values != values[0]):
-            raise ValueError(f"the seeds of one sweep must be at the same step, but their {name} are "
-                             f"{', '.join(str(v) for v in sorted(set(values.tolist())))}; run such states apart")
-
-
-def with_hparams(state: TrainState, changes: dict[str, float], learning_rates: dict[str, str]) -> TrainState:
-    """A state (vmapped or not) with traced hyperparameters changed: in ``state.hparams`` and, for the learning
-    rates, in the optimiser states that carry them (optax.inject_hyperparams; ``learning_rates`` is the agent's
-    map from each rate to its state field, ``Agent.learning_rates``). What --resume with --actor-lr (say)
-    applies to the restored checkpoint."""
-    hp = dataclasses.replace(state.hparams, **{k: jnp.full_like(getattr(state.hparams, k), v)
-                                               for k, v in changes.items()})
-    return state.replace(hparams=hp, agent=with_learning_rates(state.agent, learning_rates, changes))
-
-
 def traced_run_defaults(config: TrainConfig, hp: HParams) -> HParams:
     """``config.with_run_defaults`` for HParams whose leaves may be traced (an init jitted or vmapped over
     hyperparameters): a schedule length of 0 becomes the length of the run, an unset expl_noise_end the start."""
@@ -109,8 +53,9 @@ def traced_run_defaults(config: TrainConfig, hp: HParams) -> HParams:
     return dataclasses.replace(hp, **changes)
 
 
-def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | None = None) -> Trainer:
-    """Pure functions for one seed's run of ``config`` (any env with brax's interface can be passed).
+def make_trainer(config: TrainConfig, env: VecEnv, agent_fns: Agent, seed_axis: str | None = None) -> Trainer:
+    """Pure functions for one seed's run of ``config`` on ``env`` (any env with brax's interface) with the agent
+    ``agent_fns`` (``spgjax.build.make_agent``).
 
     ``seed_axis``: when the functions run under ``jax.vmap(..., axis_name=seed_axis)`` over seeds, naming the
     axis lets the loop's branches (warm-up, TD3's delay, env resets) stay real branches instead of selects
@@ -120,9 +65,6 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
     ``config.with_run_defaults`` says; ``init`` fills the traced ones the same way (``traced_run_defaults``).
     """
     config = with_run_defaults(config, HParams())[0]
-    env_options = dict(full_observation=True) if config.pointgoal_full_obs else {}
-    env = env if env is not None else make_env(config.env, config.backend, config.episode_length, **env_options)
-    agent_fns = make_agent(config, env, seed_axis)
     if config.per:
         replay = prioritised_replay(config.replay_capacity, config.batch_size, config.per_alpha,
                                     config.per_beta_start, config.per_beta_steps)
@@ -254,7 +196,12 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
 
         return traced_metric_names(names, seed_axis)
 
+    def describe(members: int) -> str:
+        mib = members / config.seeds * replay_bytes(config, env.obs_size, action_size, len(env.constraint_names)) / 2**20
+        return (f"replay will allocate {mib:.1f} MiB on {jax.devices()[0].platform} ({members} x "
+                f"{config.replay_capacity} transitions)")
+
     return Trainer(init=init, chunk=chunk, chunk_of=chunk_of, evaluate=evaluate, final_eval=final_eval, env=env,
                    agent=agent_fns, networks=agent_fns.networks, replay=replay, chunk_steps=config.eval_every,
-                   metric_names=metric_names, policy=policy, policy_fields=agent_fns.policy_fields)
+                   metric_names=metric_names, policy=policy, policy_fields=agent_fns.policy_fields, describe=describe)
 

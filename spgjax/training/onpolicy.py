@@ -1,7 +1,7 @@
 """The training loop of the on-policy family (PPO), as a factory of pure functions beside ``training.offpolicy``.
 
-``make_train(config, env=None, seed_axis=None)`` returns a ``Trainer`` with the off-policy loop's contract (init,
-chunk, chunk_of, evaluate, final_eval, metric_names), so the runner, its checkpoints, the seed sweeps and their
+``make_trainer(config, env, ppo, seed_axis=None)`` returns a ``Trainer`` (training.base: the off-policy loop's
+contract: init, chunk, chunk_of, evaluate, final_eval, metric_names), so the runner, its checkpoints, the seed sweeps and their
 sharding serve both families unchanged. One iteration is one update:
 
     [unrolls_per_update x (unroll_length steps of num_envs envs) (lax.scan) -> GAE -> epochs x minibatches]
@@ -18,14 +18,13 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from spgjax.agents.base import with_learning_rates
+from spgjax.agents.base import OnPolicyAgent, with_learning_rates
 from spgjax.agents.ppo import PPOState, Rollout
 from spgjax.config import HParams, TrainConfig
-from spgjax.envs import VecEnv, VecEnvState, make_env
-from spgjax.registry import agent_factory
+from spgjax.envs import VecEnv, VecEnvState
+from spgjax.training.base import Trainer, hparams_to_arrays
 from spgjax.training.evaluation import EvalResult, make_evaluate
 from spgjax.training.metrics import ChunkMetrics, chunk_metrics, ended_episodes, traced_metric_names
-from spgjax.training.offpolicy import Trainer, hparams_to_arrays
 
 
 @struct.dataclass
@@ -39,12 +38,10 @@ class OnPolicyState:
     env_steps: jax.Array  # int32: environment steps taken (all envs together)
 
 
-def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | None = None) -> Trainer:
-    """Pure functions for one seed's on-policy run of ``config`` (any env with brax's interface can be passed).
-    ``seed_axis``: as in ``training.offpolicy.make_train`` (the env's resets stay a real branch under it)."""
-    env_options = dict(full_observation=True) if config.pointgoal_full_obs else {}
-    env = env if env is not None else make_env(config.env, config.backend, config.episode_length, **env_options)
-    ppo = agent_factory(config.algo)(config, env, seed_axis)
+def make_trainer(config: TrainConfig, env: VecEnv, ppo: OnPolicyAgent, seed_axis: str | None = None) -> Trainer:
+    """Pure functions for one seed's on-policy run of ``config`` on ``env`` (any env with brax's interface) with
+    the agent ``ppo`` (agents.ppo.make_agent). ``seed_axis``: as in ``training.offpolicy.make_trainer`` (the env's
+    resets stay a real branch under it)."""
     lagrangian = ppo.cost_value is not None  # PPO-Lag: the rollout carries costs and V^c
     n_envs, unroll, unrolls = config.num_envs, config.unroll_length, config.unrolls_per_update
     rollout_steps = config.rollout_steps
@@ -145,7 +142,12 @@ def make_train(config: TrainConfig, env: VecEnv | None = None, seed_axis: str | 
 
         return traced_metric_names(names, seed_axis)
 
+    def describe(members: int) -> str:
+        del members  # nothing is held per member beyond the networks
+        return (f"each update learns from {rollout_steps} env steps per seed ({n_envs} envs x {unroll} steps x "
+                f"{unrolls} unrolls), {config.ppo_epochs} epochs of {config.ppo_minibatches} minibatches")
+
     return Trainer(init=init, chunk=chunk, chunk_of=chunk_of, evaluate=evaluate, final_eval=final_eval, env=env,
                    agent=ppo, networks=None, replay=None, chunk_steps=config.eval_every,
-                   metric_names=metric_names, policy=policy, policy_fields=ppo.policy_fields)
+                   metric_names=metric_names, policy=policy, policy_fields=ppo.policy_fields, describe=describe)
 
