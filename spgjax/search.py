@@ -15,8 +15,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-SEARCH_MODES = ("sequential", "parallel", "chunked")
-COST_TESTS = ("relative", "threshold", "literal")
+from spgjax.config import COST_TESTS, SEARCH_MODES  # the choice lists' one source (the CLI's too)
 
 
 class SearchResult(NamedTuple):
