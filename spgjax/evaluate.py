@@ -32,9 +32,9 @@ import os
 import sys
 from typing import NoReturn, Sequence
 
+from spgjax.run.summary import FIGURE  # the printed figures' format (the JSON report keeps every digit)
+
 PROG = "evaluate.py"
-# The printed figures' format: 5 significant digits (the JSON report keeps every digit).
-FIGURE = ".5g"
 
 
 def fail(message: str) -> NoReturn:

@@ -331,9 +331,8 @@ def export_from_checkpoint(run_dir: str) -> str:
     """Write ``run_dir``/policy.npz from the run's latest checkpoint (a run of an older spgjax, which wrote none).
     Refuses a folder that already has one, a --grid folder (export writes each cell's) and one without
     checkpoints. Returns the file's path."""
-    from spgjax._quiet import silenced
     from spgjax.checkpoint import Checkpointer
-    from spgjax.run.folder import checkpoint_steps
+    from spgjax.run.folder import checkpoint_steps, restore_newest
 
     if not os.path.isdir(run_dir):
         raise PolicyError(f"{run_dir!r} is not a folder")
@@ -354,22 +353,15 @@ def export_from_checkpoint(run_dir: str) -> str:
 
     seeds = [config.seed + i for i in range(config.seeds)]
     checkpointer = Checkpointer(folder)
-    failures = []
     try:
         # The newest checkpoint that restores; damaged newer ones are set aside, each named (as a resume does).
-        for step in checkpointer.all_steps()[::-1]:
-            try:
-                with silenced():  # a damaged file also prints tensorstore's tracebacks by the hundred
-                    trainer, state = _restored(checkpointer, step, config, hparams, seeds)
-                break
-            except Exception as err:  # orbax and tensorstore raise many kinds for a damaged file
-                failures.append((step, f"{type(err).__name__}: {(str(err).splitlines() or [''])[0][:160]}"))
-        else:
-            raise PolicyError(f"no checkpoint of {run_dir!r} can be restored: damaged, or not of this run's state "
-                              f"(step {failures[0][0]}: {failures[0][1]})")
-        for bad, why in failures:
-            print(f"spgjax: warning: checkpoint {bad} cannot be restored ({why}); set aside as "
-                  f"{checkpointer.set_aside(bad)}; exporting step {step}'s policy", file=sys.stderr, flush=True)
+        (trainer, state), _, set_aside = restore_newest(
+            checkpointer, lambda step: _restored(checkpointer, step, config, hparams, seeds),
+            "exporting step {step}'s policy")
+        for line in set_aside:
+            print(f"spgjax: warning: {line}", file=sys.stderr, flush=True)
+    except ConfigError as err:
+        raise PolicyError(str(err)) from None
     finally:
         checkpointer.close()
     return export_state(run_dir, config, hparams, trainer, state, seeds)

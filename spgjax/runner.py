@@ -33,7 +33,7 @@ from typing import Any, NoReturn, Sequence
 
 from spgjax.config import ConfigError, HParams, TrainConfig
 from spgjax.run.folder import (check_room, checkpoint_steps, disk_full_message, is_writer, read_config,
-                               restore_newest)
+                               restore_newest, restore_state)
 from spgjax.run.grid import Grid
 from spgjax.run.lock import lock_folder
 from spgjax.run.plan import prepare
@@ -201,8 +201,9 @@ def _train_and_log(config, hparams, out, resuming, quiet, devices, stop, notes, 
     step = checkpointer.latest_step() if resuming else None
     if step is not None:
         try:
-            restored, step, set_aside = restore_newest(checkpointer, state, config, changed_hparams,
-                                                       trainer.agent.learning_rates)
+            restored, step, set_aside = restore_newest(checkpointer, lambda at: restore_state(
+                checkpointer, at, state, config, changed_hparams, trainer.agent.learning_rates),
+                "resuming from step {step}")
             state = put_seeds(restored, mesh)
             check_seeds_in_step(gather(state.env_steps), gather(state.agent.num_updates))
         except (ConfigError, ValueError) as err:

@@ -158,3 +158,13 @@ def assert_leaf_close(actual, desired, rtol=1e-4):
     assert actual.shape == desired.shape, (actual.shape, desired.shape)
     gap, scale = np.linalg.norm(actual - desired), np.linalg.norm(desired)
     assert gap <= rtol * scale + 1e-6, f"leaf {desired.shape}: |difference| {gap:.3g} > {rtol:g} x |leaf| {scale:.3g}"
+
+
+def run_python(lines):
+    """``lines`` of Python run in a fresh interpreter (nothing imported yet), from the repository's root."""
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    return subprocess.run([sys.executable, "-c", "\n".join(lines)], capture_output=True, text=True, cwd=root,
+                          timeout=300, env=dict(os.environ, PYTHONPATH=root))

@@ -86,11 +86,9 @@ def test_pointgoal_registers_with_brax_on_import_of_spgjax_envs():
     """As the README says: ``import spgjax`` alone loads no brax (nor JAX) and registers nothing; ``import
     spgjax.envs`` registers pointgoal0/1/2, so that brax's get_environment and create (its wrappers) build them.
     A fresh process, since this one has long imported spgjax.envs."""
-    import os
-    import subprocess
-    import sys
+    from helpers import run_python
 
-    code = "\n".join([
+    code = [
         "import sys",
         "import spgjax",
         "assert 'brax' not in sys.modules and 'jax' not in sys.modules, 'import spgjax imported brax or jax'",
@@ -102,8 +100,6 @@ def test_pointgoal_registers_with_brax_on_import_of_spgjax_envs():
         "wrapped = brax.envs.create('pointgoal2', episode_length=10)",
         "assert wrapped.unwrapped.__class__.__name__ == 'PointGoal'",
         "print('ok')",
-    ])
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, timeout=300,
-                          env=dict(os.environ, PYTHONPATH=root))
+    ]
+    done = run_python(code)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr

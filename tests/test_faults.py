@@ -190,9 +190,9 @@ def test_a_disk_full_from_the_start_leaves_nothing_that_blocks_the_same_command(
 
 
 def test_figures_read_by_people_have_five_significant_digits():
-    from spgjax.run.summary import csv_value, shown
+    from spgjax.run.summary import csv_value, figure
 
-    assert shown(42.400001525878906) == "42.4" and shown(984.9133) == "984.91" and shown(None) == "nan"
+    assert figure(42.400001525878906) == "42.4" and figure(984.9133) == "984.91" and figure(None) == "nan"
     assert csv_value(42.400001525878906) == "42.400001525878906"  # metrics.csv keeps the full figure
 
 

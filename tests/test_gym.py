@@ -181,11 +181,9 @@ def test_without_gymnasium(monkeypatch):
 def test_first_reset_and_step_say_they_compile():
     """A new user's first reset and first step each compile (PointGoal: about 20 s apiece on a 2-core CPU), and say
     so on stderr before, once per env object; in a real process, with a probe env standing in to compile fast."""
-    import os
-    import subprocess
-    import sys
+    from helpers import run_python
 
-    code = "\n".join([
+    code = [
         "import sys",
         "from spgjax.envs import VecEnv",
         "from spgjax.envs.probes import ConstantReward",
@@ -195,10 +193,8 @@ def test_first_reset_and_step_say_they_compile():
         "    for _ in range(2):",
         "        env.reset(seed=0); print('reset done', file=sys.stderr, flush=True)",
         "        env.step(env.action_space.sample()); print('step done', file=sys.stderr, flush=True)",
-    ])
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, timeout=300,
-                          env=dict(os.environ, PYTHONPATH=root))
+    ]
+    done = run_python(code)
     assert done.returncode == 0, done.stderr
     lines = [line for line in done.stderr.splitlines() if line.startswith(("spgjax:", "reset done", "step done"))]
     expected = []

@@ -106,8 +106,8 @@ def make_agent(config: TrainConfig, env, seed_axis: str | None = None) -> Agent:
     # The search reads the cost critic before its step (the reward critic's likewise, offpolicy.make_update).
     side = make_cost_aware(config, env, seed_axis, lambda networks, cost: safe_actor_loss(networks, cost, config),
                            context=lambda state, _: dict(cost_critic_params=state.cost_critic.params),
-                           follows=follows, actor_metrics=("improved", "cost_rejected", "qc_astar", "delta1", "saturated"),
-                           actor_warmup=config.actor_warmup_updates)
+                           follows=follows, actor_warmup=config.actor_warmup_updates,
+                           actor_metrics=("improved", "cost_rejected", "qc_astar", "delta1", "saturated"))
 
     def init(key: jax.Array, hparams) -> SafeSPGState:
         agent, cost_critic = side.init(key, hparams)

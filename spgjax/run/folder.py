@@ -20,7 +20,7 @@ import json
 import math
 import os
 import shutil
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from spgjax.config import ConfigError, HParams, TrainConfig, from_dict
 
@@ -184,33 +184,32 @@ def restore_state(checkpointer, step: int, template, config: TrainConfig, change
     return with_hparams(state, changed_hparams, learning_rates) if changed_hparams else state
 
 
-def restore_newest(checkpointer, template, config: TrainConfig, changed_hparams: dict[str, float] | None,
-                   learning_rates: dict[str, str]) -> tuple[Any, int, list[str]]:
-    """(state, step, lines) from the newest checkpoint that restores (``restore_state``). Newer ones that do not
-    (a truncated or overwritten file, zeroed metadata) are set aside (``Checkpointer.set_aside``), each named in
-    one of ``lines``, once an older one has restored: if none does, the failure is not the checkpoints' (a state
-    of another shape, say), nothing is renamed, and the error is a ConfigError naming the newest's failure."""
+def restore_newest(checkpointer, restore: Callable[[int], Any], then: str) -> tuple[Any, int, list[str]]:
+    """(``restore(step)``, step, lines) for the newest checkpoint that restores (``restore``: step -> what is read
+    from it, e.g. ``restore_state``). Newer ones that do not (a truncated or overwritten file, zeroed metadata) are
+    set aside (``Checkpointer.set_aside``), each named in one of ``lines``, which end in ``then`` ("resuming from
+    step {step}"), once an older one has restored: if none does, the failure is not the checkpoints' (a state of
+    another shape, say), nothing is renamed, and the error is a ConfigError naming the newest's failure."""
     import logging
+
+    from spgjax._quiet import silenced
 
     # A damaged checkpoint fails in many of orbax's concurrent reads at once; the first is reported here and the
     # others reach asyncio's "Task exception was never retrieved" log (thousands of lines, some after the restore
     # returned), not the user's concern.
     logging.getLogger("asyncio").setLevel(logging.CRITICAL)
-    steps = checkpointer.all_steps()[::-1]
     failures = []
-    from spgjax._quiet import silenced
-
-    for step in steps:
+    for step in checkpointer.all_steps()[::-1]:
         try:
             # Silenced: a damaged file also makes tensorstore's callbacks print "Event loop is closed" tracebacks
             # by the hundred from orbax's closed event loop; the failure itself is raised and reported below.
             with silenced():
-                state = restore_state(checkpointer, step, template, config, changed_hparams, learning_rates)
+                restored = restore(step)
         except Exception as err:  # orbax and tensorstore raise many kinds for a damaged file
             failures.append((step, f"{type(err).__name__}: {(str(err).splitlines() or [''])[0][:160]}"))
             continue
-        lines = [f"checkpoint {bad} cannot be restored ({why}); set aside as {checkpointer.set_aside(bad)}; resuming "
-                 f"from step {step}" for bad, why in failures]
-        return state, step, lines
+        lines = [f"checkpoint {bad} cannot be restored ({why}); set aside as {checkpointer.set_aside(bad)}; "
+                 + then.format(step=step) for bad, why in failures]
+        return restored, step, lines
     raise ConfigError(f"no checkpoint of {checkpointer.directory} can be restored: damaged, or not of this run's "
                       f"state (step {failures[0][0]}: {failures[0][1]})")

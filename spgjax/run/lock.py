@@ -69,7 +69,7 @@ class RunLock:
                 holder = read_lock(self.out)
                 if holder is None:  # released between the two calls
                     continue
-                if holder["pid"] is None or (holder["host"] == me["host"] and not _alive(holder["pid"])):
+                if live_holder(self.out) is None:  # stale: unreadable, or a dead pid of this host
                     who = "an unreadable lock" if holder["pid"] is None else f"a lock of pid {holder['pid']}, which has exited"
                     os.remove(self.path)
                     self.note = f"{self.out} had {who}; taken over"

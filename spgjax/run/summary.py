@@ -38,9 +38,14 @@ def csv_value(value: float) -> str:
     return "nan" if isinstance(value, float) and math.isnan(value) else repr(float(value))
 
 
-def shown(value: float | None) -> str:
-    """A figure as a person reads it: 5 significant digits (a float32's repr shows noise: 42.400001525878906)."""
-    return "nan" if value is None or math.isnan(value) else f"{value:.5g}"
+# A figure as a person reads it (the closing line, evaluate.py's tables): 5 significant digits, where a float32's
+# repr shows noise (42.400001525878906).
+FIGURE = ".5g"
+
+
+def figure(value: float | None) -> str:
+    """``value`` at FIGURE's precision, "nan" for a missing or NaN one."""
+    return "nan" if value is None or math.isnan(value) else f"{value:{FIGURE}}"
 
 
 def metric_rows(metrics, seeds: Sequence[int], has_cost: bool, fps: float) -> list[dict[str, Any]]:
@@ -77,7 +82,7 @@ def write_summaries(grid: Grid, has_cost: bool, result, timing: dict[str, Any]) 
         across = summary["final_eval"]["across_seeds"]
         cost = across.get("cost_mean")
         cost_note = f", episode cost {cost:.1f}" if cost is not None else ""
-        lines.append(f"mean {shown(across['mean'])}{cost_note}" + (f" ({name})" if name else ""))
+        lines.append(f"mean {figure(across['mean'])}{cost_note}" + (f" ({name})" if name else ""))
     return (f"spgjax: final evaluation ({config.final_eval_episodes} x {config.episode_length} steps): "
             f"{'; '.join(lines)} across {config.seeds} seed(s); written to {grid.out}")
 
