@@ -6,6 +6,7 @@ import datetime
 import json
 import os
 import platform
+import shlex
 import sys
 
 import jax
@@ -14,18 +15,19 @@ REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def command_line(argv: list[str]) -> str:
-    """The command as typed, with paths inside the repository made relative to its root (run_all.sh calls
-    the scripts by absolute path; the recorded command should not name this machine's folders)."""
-    out_dir = os.environ.get("OUT")  # the device machine's output folder: recorded as $OUT
+    """The command as a shell would take it again (each argument quoted where it needs to be, e.g. a
+    ``--variant 'name={"key": 1}'``), with paths inside the repository made relative to its root (run_all.sh
+    calls the scripts by absolute path; the recorded command should not name this machine's folders)."""
+    out_dir = os.environ.get("OUT")  # the device machine's output folder: recorded as $OUT, left to expand
 
-    def relative(arg: str) -> str:
+    def shell_word(arg: str) -> str:
         if os.path.isabs(arg) and os.path.commonpath([arg, REPO_ROOT]) == REPO_ROOT:
-            return os.path.relpath(arg, REPO_ROOT)
+            return shlex.quote(os.path.relpath(arg, REPO_ROOT))
         if out_dir and os.path.isabs(arg) and os.path.commonpath([arg, os.path.abspath(out_dir)]) == os.path.abspath(out_dir):
-            return "$OUT/" + os.path.relpath(arg, out_dir)
-        return arg
+            return "$OUT/" + shlex.quote(os.path.relpath(arg, out_dir))
+        return shlex.quote(arg)
 
-    return "python " + " ".join(relative(a) for a in argv)
+    return "python " + " ".join(shell_word(a) for a in argv)
 
 
 def run_meta(**extra) -> dict:

@@ -377,7 +377,13 @@ def main() -> None:
             "removed after this measurement): the first substep took the position and velocity stages of the "
             "previous step's closing forward; `solver_loop=fixed`: "
             "the Newton solve as a scan of `solver_iterations` passes instead of MJX's tolerance-stopped while loop "
-            "(spgjax/envs/mjx_stages.py).", ""]
+            "(spgjax/envs/mjx_stages.py). The H100 tables of 2026-12-24 are experiments/GPU_QUEUE.md's entry 8 in "
+            "three calls: in the first, each env count's level 2 was cut by its 270 s limit before its rounds, so "
+            "level 2 ran again alone (1 env: 3 rounds; 4096 envs: 2 rounds of 50 steps). There `fixed10` and "
+            "`fixed2` override `solver_loop` alone, so they take the sensors once like `sensors_once`, the "
+            "default since the CPU tables; read them against `sensors_once`. These tables' commands were recorded "
+            "before benchmarks/common.py quoted each argument: a `--variant`'s JSON needs its quotes back to run "
+            "again.", ""]
     for data in _load("*pointgoal_levers*.json"):
         out += [_meta_line(data) + f" {data['meta'].get('num_envs')} envs, {data['meta'].get('scan_steps')} vector "
                 f"steps a call, {data['meta'].get('rounds')} rounds.", "",

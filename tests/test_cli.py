@@ -271,3 +271,23 @@ def test_script_help_descriptions_are_whole_paragraphs():
                     assert shown == " ".join(doc.split("\n\n")[0].split()), f"{folder}/{name}: {shown!r}"
                     checked += 1
     assert checked >= 15  # the scripts that take their description from the docstring
+
+
+def test_a_benchmarks_recorded_command_runs_again_as_recorded(monkeypatch, tmp_path):
+    """benchmarks/common.command_line, the command every results JSON records: shell words that split back into
+    the arguments given (a --variant's JSON was written unquoted, so the recorded command could not be pasted),
+    with the repository's paths relative and the device's output folder left as $OUT."""
+    import shlex
+
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    try:
+        import common
+    finally:
+        sys.path.pop(0)
+    monkeypatch.setenv("OUT", str(tmp_path))
+    argv = [os.path.join(ROOT, "benchmarks", "pointgoal_levers.py"), "--variant",
+            'fixed2={"solver_loop": "fixed", "solver_iterations": 2}', "--out", str(tmp_path / "a b.json")]
+    line = common.command_line(argv)
+    assert line.startswith("python benchmarks/pointgoal_levers.py --variant '")
+    words = shlex.split(line.replace("$OUT", "OUTDIR"))
+    assert words == ["python", "benchmarks/pointgoal_levers.py", "--variant", argv[2], "--out", "OUTDIR/a b.json"]
