@@ -11,7 +11,9 @@ functions of ``mujoco.mjx`` in the same order, so the numbers are MJX's; what th
   ``"fixed"``: ``m.opt.iterations`` passes of a ``lax.scan``, each kept only while that same test has not
   stopped the solve, so the same iterations take effect and the result is the while loop's. A fixed trip count
   has no data-dependent loop: on a GPU XLA runs it without reading the loop's predicate back on the host each
-  iteration, and on a CPU it has no loop condition to evaluate.
+  iteration, and on a CPU it has no loop condition to evaluate. It pays for every pass, though, where the
+  warm-started while loop mostly stops after one: PointGoal's step is slower with it on a 2-core CPU and on an
+  H100 alike (benchmarks/RESULTS.md, "PointGoal step levers").
 
 Built on ``mujoco.mjx._src`` (``forward``, ``sensor``, ``solver``), whose layout is MuJoCo's private API: the
 versions check (``spgjax.versions``) pins mujoco-mjx to the range these modules were read against.

@@ -129,8 +129,9 @@ class PointGoalConfig:
     # "while": MJX's Newton loop, stopped by its tolerance test; "fixed": solver_iterations passes of a scan, each
     # kept only while that test has not fired (the same result, no data-dependent loop; spgjax/envs/mjx_stages.py).
     # On a CPU the while loop is faster (the fixed one: 0.28x at 10 iterations, 0.72-0.82x at 2): warm-started, the
-    # solve stops after one iteration on most steps, and a scan pays for every pass. On a GPU the while loop reads
-    # its predicate back on the host each iteration, which the fixed count avoids (experiments/GPU_QUEUE.md).
+    # solve stops after one iteration on most steps, and a scan pays for every pass. On an H100 too (10 fixed
+    # iterations: 0.16-0.35x; 2: 0.45-0.96x, except level 1 at 4096 envs, 1.15x; benchmarks/RESULTS.md): the while
+    # loop's predicate, read back on the host each iteration there, costs less than the passes it saves.
     solver_loop: str = "while"
     # Sensors at every substep (what mjx.forward computes) or only at the closing forward, the one the observation
     # reads: the same observation up to float rounding, since the substeps' sensor values are overwritten unread.
