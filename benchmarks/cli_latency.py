@@ -19,6 +19,8 @@ import subprocess
 import sys
 import time
 
+from common import command_line  # benchmarks/, this script's folder; imports no jax
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN = [sys.executable, os.path.join(ROOT, "experiments", "run.py")]
 CASES = {
@@ -49,7 +51,7 @@ def main() -> None:
         rows[name] = {"median_s": statistics.median(times), "max_s": max(times), "exit": sorted(codes)}
     record = {"date": datetime.date.today().isoformat(), "machine": platform.processor() or platform.machine(),
               "cpus": os.cpu_count(), "python": platform.python_version(), "heavy_modules_imported": heavy,
-              "command": "python benchmarks/cli_latency.py " + " ".join(sys.argv[1:]), "cases": rows}
+              "command": command_line(sys.argv), "cases": rows}
     if args.out:
         with open(args.out, "w") as f:
             json.dump(record, f, indent=2)

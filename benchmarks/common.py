@@ -9,8 +9,6 @@ import platform
 import shlex
 import sys
 
-import jax
-
 REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -31,6 +29,8 @@ def command_line(argv: list[str]) -> str:
 
 
 def run_meta(**extra) -> dict:
+    import jax  # here, not above: command_line serves the scripts that run without jax too
+
     device = jax.devices()[0]
     return dict(device=device.device_kind, platform=device.platform, jax=jax.__version__,
                 date=datetime.date.today().isoformat(), host=platform.processor() or platform.machine(),

@@ -18,6 +18,7 @@ import time
 import mujoco
 import numpy as np
 import safety_gymnasium
+from common import command_line  # benchmarks/, this script's folder; imports no jax
 
 
 def measure(level: int, steps: int) -> dict:
@@ -48,7 +49,7 @@ def main() -> None:
                 jax="n/a (safety-gymnasium %s, mujoco %s, python %s)" % (
                     safety_gymnasium.__version__, mujoco.__version__, platform.python_version()),
                 date=datetime.date.today().isoformat(), cpu_count=os.cpu_count(),
-                command="python " + " ".join(sys.argv))
+                command=command_line(sys.argv))
     results = []
     for level in args.levels:
         r = measure(level, args.steps)

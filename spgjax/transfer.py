@@ -207,7 +207,6 @@ def save_parts(source: str, path: str) -> int:
     """Write to ``path`` (a ``PARTS_FILE``) every transfer part of ``source``'s final checkpoint (each path its
     algorithm declares, with all seeds) and the step, whole or not at all; returns the bytes written. A folder of
     the run's small files and this file is a source for ``--init-from`` like the run folder itself."""
-
     with open(os.path.join(source, "config.json")) as f:
         src_config, _ = from_dict(json.load(f))
     step = src_config.steps
