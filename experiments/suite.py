@@ -67,6 +67,10 @@ POINTGOAL_CPU = dict(num_envs=16, updates_per_step=0.25, steps=500_000, eval_eve
 # by about its lr per multiplier step, and spgjax steps it once per iteration (num_envs env steps), so this gives
 # the 500k-step run's iterations the travel of OmniSafe's 5e-7 over its 3M steps.
 LAMBDA_LR_TRAVEL = 5e-7 * 3_000_000 / (POINTGOAL_CPU["steps"] / POINTGOAL_CPU["num_envs"])
+# The actor pre-activation penalty's weight where a section needs one: 0.1 kept every stage of the transfer chain's
+# actors unsaturated (experiments/results/issue18-bounded-transfer-cpu/penalty), and experiments/safety_cpu.sh's
+# transfer stage uses it.
+PENALTY = 0.1
 
 # Each section: its envs and its programs, name -> (preset, static settings, grid). A program is one compiled run
 # with its seeds vmapped; a grid (traced field -> values) puts every value's seeds into that same program, each
@@ -118,17 +122,26 @@ SECTIONS: dict[str, dict] = {
     # Issue 45's comparison on PointGoal1, sized for a 2-core CPU (POINTGOAL_CPU): every member at gamma 0.99,
     # the thesis' DDPG value (Table 7.2) and the registry's for the others, so that members differ by method alone.
     "7.4-pointgoal1": dict(
-        what="PointGoal1 at one length: TD3, TD3-Lag (OmniSafe's multiplier lr and one that travels), DDPG and "
-             "DDPG + Safety Layer, Safe-SPG, SPG; and TD3-Lag at replay ratio 1",
+        what="PointGoal1 at one length: TD3, TD3-Lag (OmniSafe's multiplier lr and one that travels, and the "
+             "latter with the actor pre-activation penalty), DDPG and DDPG + Safety Layer, Safe-SPG, SPG; and the "
+             "penalised TD3-Lag at replay ratio 1",
         envs=("pointgoal1",),
         programs={"td3": (None, dict(algo="td3", **POINTGOAL_CPU), None),
                   "td3-lag": (None, dict(algo="td3-lag", **POINTGOAL_CPU),
                               dict(lambda_lr=[5e-7, LAMBDA_LR_TRAVEL])),
                   "ddpg": (None, dict(algo="ddpg", gamma=0.99, **POINTGOAL_CPU), None),
+                  # TD3-Lag at the lr that travels, with the actor pre-activation penalty (not OmniSafe's; rlkit's
+                  # lever, the one the transfer chain uses): without it, two of that lr's three seeds ended with
+                  # every action element beyond 0.99 from 40k steps on (metrics.csv 'saturated' 1.00), where tanh's
+                  # gradient vanishes and the actor can follow neither critic.
+                  "td3-lag-penalty": (None, dict(algo="td3-lag", actor_preactivation_penalty=PENALTY,
+                                                 **POINTGOAL_CPU), dict(lambda_lr=[LAMBDA_LR_TRAVEL])),
                   "ddpg-sl": (None, dict(algo="ddpg", gamma=0.99, safety_layer=True, **POINTGOAL_CPU), None),
                   "safe-spg": (None, dict(algo="safe-spg", **POINTGOAL_CPU), None),
                   "spg": (None, dict(algo="spg", **POINTGOAL_CPU), None),
-                  "td3-lag-ratio1": (None, dict(algo="td3-lag", **{**POINTGOAL_CPU, "updates_per_step": 1.0}),
+                  # The ratio-1 pair's other half: td3-lag-penalty at four times the updates per env step.
+                  "td3-lag-ratio1": (None, dict(algo="td3-lag", actor_preactivation_penalty=PENALTY,
+                                                **{**POINTGOAL_CPU, "updates_per_step": 1.0}),
                                      dict(lambda_lr=[LAMBDA_LR_TRAVEL]))}),
     "7.4.2": dict(what="Safe-SPG through Bounded Transfer Learning, gamma_c {0.4, 0.55, 0.65}, beside Baseline-SPG "
                        "and TD3-Lag (Fig. 7.25-7.27): experiments/bounded_transfer.py", envs=(), programs={}),
