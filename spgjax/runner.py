@@ -118,7 +118,7 @@ def _train_and_log(config, hparams, out, resuming, quiet, devices, stop, notes, 
     from spgjax.build import make_train
     from spgjax.sharding import gather, put_seeds, seed_device_count, seed_mesh, sweep_functions
     from spgjax.training.base import check_seeds_in_step
-    from spgjax.training.metrics import divergence
+    from spgjax.training.metrics import divergence, saturation
     from spgjax.versions import drift_message
 
     cells = Grid(config, hparams, out, grid)
@@ -236,6 +236,7 @@ def _train_and_log(config, hparams, out, resuming, quiet, devices, stop, notes, 
 
     t_start = time.perf_counter()
     last_saved, last_save_time = step, time.perf_counter()
+    saturation_warned = False  # once a run: the metric stays in metrics.csv's 'saturated' column
     stop.training = True
     status = 0
     while env_steps < config.steps:
@@ -257,6 +258,12 @@ def _train_and_log(config, hparams, out, resuming, quiet, devices, stop, notes, 
                              f"{divergence_advice(cells, last_saved)}\n")
             status = EXIT_DIVERGED
             break
+        saturated = None if saturation_warned else saturation(metrics, cells.member_names)
+        if saturated:
+            saturation_warned = True
+            log(f"spgjax: warning: at step {env_steps:,} the actor is saturated (action elements beyond |a| = 0.99 on "
+                f"the replayed states): {saturated}. tanh's gradient vanishes there, so it may stay there; "
+                f"--actor-preactivation-penalty (e.g. 0.1) keeps an actor off the bounds", always=True)
         chunk_index = -(-env_steps // config.eval_every)
         periodic = config.checkpoint_chunks is not None and (
             chunk_index % config.checkpoint_chunks == 0 or time.perf_counter() - last_save_time >= CHECKPOINT_SECONDS)

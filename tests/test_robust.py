@@ -83,6 +83,20 @@ def test_divergence_stops_with_one_line_and_a_good_checkpoint(tmp_path):
     assert all(math.isfinite(float(r["critic_loss"])) for r in rows if int(r["step"]) > good)
 
 
+def test_a_saturated_actor_is_warned_of_once_even_quiet(tmp_path):
+    # At actor lr 1 Adam moves every actor weight by about 1 per update, so the first chunk of updates drives
+    # tanh to the bounds (saturated 1.0 from step 400 on a 2-core CPU); the critic's lr stays sane.
+    out = tmp_path / "run"
+    result = run(TINY + ["--algo", "ddpg", "--steps", "800", "--actor-lr", "1", "--out", str(out)])
+    assert result.returncode == 0, result.stderr
+    rows = _table(out / "metrics.csv")
+    assert float(rows[0]["saturated"]) < 0.99 and float(rows[-1]["saturated"]) >= 0.99  # warm-up, then the bounds
+    warnings = [line for line in result.stderr.splitlines() if "the actor is saturated" in line]
+    first = next(int(r["step"]) for r in rows if float(r["saturated"]) >= 0.99)
+    assert len(warnings) == 1 and f"at step {first:,}" in warnings[0] and "seed 0 (" in warnings[0], result.stderr
+    assert "--actor-preactivation-penalty" in warnings[0]
+
+
 def test_short_run_shortens_the_default_warmup_and_ends_with_a_short_chunk(tmp_path):
     out = tmp_path / "run"
     args = [a for a in TINY if a not in ("--quiet",)]
@@ -106,3 +120,21 @@ def test_strict_json_names_what_it_nulls():
     assert data == {"mean": None, "per_seed": [{"returns": [1.0, None]}], "n": 3}
     assert bad == ["mean", "per_seed[0].returns[1]"]
     json.dumps(data, allow_nan=False)  # strict
+
+
+def test_saturation_names_the_members_at_the_bounds():
+    """``training.metrics.saturation`` on a chunk's host figures: members at or above SATURATED_AT, by name and
+    fraction; a chunk without actor updates (nan) or an agent that logs no ``saturated`` gives None."""
+    import numpy as np
+
+    from spgjax.training.metrics import SATURATED_AT, ChunkMetrics, saturation
+
+    def chunk(agent):
+        return ChunkMetrics(env_steps=None, test_return=None, test_cost=None, train_return=None, train_cost=None,
+                            episodes=None, agent=agent, nonfinite={}, finite=None)
+
+    names = ["seed 0", "seed 1", "seed 2"]
+    assert saturation(chunk({"saturated": np.array([0.5, 0.995, 1.0])}), names) == "seed 1 (99.5%), seed 2 (100.0%)"
+    assert saturation(chunk({"saturated": np.array([SATURATED_AT, 0.0, 0.0])}), names) == "seed 0 (99.0%)"
+    assert saturation(chunk({"saturated": np.array([0.98, np.nan, 0.0])}), names) is None
+    assert saturation(chunk({"critic_loss": np.zeros(3)}), names) is None

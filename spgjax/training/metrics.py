@@ -1,6 +1,6 @@
 """What a chunk of training logs, shared by both training loops: ``ChunkMetrics`` and ``chunk_metrics``, which
 reduces a chunk's per-iteration outputs to it (the agent's named ``Metric``s by weight, the training episodes
-that ended, the NaN guard), and ``divergence``, which reads the guard's result on the host."""
+that ended, the NaN guard), and ``divergence`` and ``saturation``, which read a chunk's figures on the host."""
 
 from __future__ import annotations
 
@@ -77,3 +77,21 @@ def divergence(metrics: ChunkMetrics, members: Sequence[str]) -> str | None:
             if metrics.nonfinite[name][i]:
                 return f"{member}: {name} is {float(metrics.agent[name][i])}"
     return None
+
+
+# The chunk-mean ``saturated`` (ops.saturated_fraction: the fraction of mu(s)'s elements beyond |a| = 0.99 on the
+# replayed batches) at or above which the host loop warns that an actor sits at the bounds of the action box.
+SATURATED_AT = 0.99
+
+
+def saturation(metrics: ChunkMetrics, members: Sequence[str]) -> str | None:
+    """The members whose actor was saturated over this chunk (``saturated`` at least SATURATED_AT), as "MEMBER
+    (FRACTION), ..." with the fraction, or None (also where the agent logs no ``saturated``, or the chunk ran no
+    actor update). At the bounds tanh's gradient vanishes, so neither critic can move such an actor: DDPG-style
+    actors on PointGoal stayed there for hundreds of thousands of steps."""
+    fractions = metrics.agent.get("saturated")
+    if fractions is None:
+        return None
+    found = [f"{member} ({float(fractions[i]):.1%})" for i, member in enumerate(members)
+             if fractions[i] >= SATURATED_AT]  # nan (no actor update in the chunk) compares False
+    return ", ".join(found) or None
