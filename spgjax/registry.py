@@ -144,6 +144,15 @@ _COST_FIELDS = (
           "2020's PID controller, lambda = max(0, K_p e + I + K_d max(0, J_c - J_c_prev)) with e = J_c - d, updated"
           " at each iteration where a training episode ended).", traced=False, choices=LAMBDA_METHODS),
 )
+# The settings of the cost critic Q^c(s, a) that the off-policy cost-aware agents share (agents.cost_critic): the
+# Lagrangian methods, Safe-SPG and SAC-Lag, beside the cost fields above. PPO-Lag's cost value is its own.
+_COST_CRITIC_FIELDS = _COST_FIELDS + (
+    Field("cost_critic_floor", False,
+          "Cost critic: bootstrap from max(Q^c'(s', mu'(s')), 0) (not OmniSafe's, nor the thesis'). Costs are at "
+          "least 0, so a negative Q^c' is the critic's own error, and a bootstrap from it spreads it; an actor that "
+          "minimises Q^c seeks such errors out (TD3-Lag's mean Q^c reached -8.8 on PointGoal1). For cost signals "
+          "that are at least 0, as PointGoal's are.", traced=False),
+)
 # Safe-SPG's own settings: the search's cost test, its margins and the actor's objective.
 _SAFE_SPG_FIELDS = (
     Field("safe_delta1", 0.05,
@@ -208,9 +217,9 @@ ALGORITHMS += (
     # The field's off-policy safe baselines (OmniSafe's DDPGLag and TD3Lag; not in the thesis): the reward
     # algorithm's networks and settings, a cost critic with gamma_c 0.99, and a Lagrange multiplier.
     Algorithm("ddpg-lag", "DDPG-Lag (DDPG with a cost critic and a Lagrange multiplier; OmniSafe)", "off-policy",
-              _LAGRANGIAN, _DDPG, needs_cost=True, parts=COST_AWARE_PARTS, fields=_COST_FIELDS),
+              _LAGRANGIAN, _DDPG, needs_cost=True, parts=COST_AWARE_PARTS, fields=_COST_CRITIC_FIELDS),
     Algorithm("td3-lag", "TD3-Lag (TD3 with a cost critic and a Lagrange multiplier; OmniSafe)", "off-policy",
-              _LAGRANGIAN, _TD3, needs_cost=True, parts=COST_AWARE_PARTS, fields=_COST_FIELDS),
+              _LAGRANGIAN, _TD3, needs_cost=True, parts=COST_AWARE_PARTS, fields=_COST_CRITIC_FIELDS),
 )
 ALGORITHMS += (
     # Safe-SPG (thesis 5.4.2.1, Alg. 6) with SPG's networks and critic (Table 7.2) and the settings of its
@@ -221,7 +230,7 @@ ALGORITHMS += (
                   actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1,
                   policy_delay=1, target_smoothing=False, batch_size=64, actor_lr=1e-3, critic_lr=1e-4,
                   spg_samples=16, sigma2_start=1.0, cost_gamma=0.4, safe_delta1=0.05), needs_cost=True,
-              parts=COST_AWARE_PARTS, checks=("chunked_search",), fields=_SPG_FIELDS + _COST_FIELDS + _SAFE_SPG_FIELDS),
+              parts=COST_AWARE_PARTS, checks=("chunked_search",), fields=_SPG_FIELDS + _COST_CRITIC_FIELDS + _SAFE_SPG_FIELDS),
 )
 
 # PPO's and PPO-Lag's own settings (config.py adds them to TrainConfig and HParams; the CLI gives each a flag).
@@ -346,7 +355,7 @@ ALGORITHMS += (
               "off-policy", "spgjax.agents.sac:make_lag_agent", _SAC, needs_cost=True, deterministic_actor=False,
               parts={**{part: tuple(f"agent.{path}" for path in paths) for part, paths in _SAC_PARTS.items()},
                      "cost_critic": ("cost_critic.params", "cost_critic.target_params")},
-              fields=_SAC_FIELDS + _COST_FIELDS, soft_values=True),
+              fields=_SAC_FIELDS + _COST_CRITIC_FIELDS, soft_values=True),
 )
 REGISTRY: dict[str, Algorithm] = {a.name: a for a in ALGORITHMS}
 ALGOS: tuple[str, ...] = tuple(REGISTRY)

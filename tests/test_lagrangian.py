@@ -49,6 +49,39 @@ def test_cost_critic_learns_the_analytic_value(cost_gamma, signal, scale):
     np.testing.assert_allclose(_qc(trainer, state, obs), truth, atol=0.05)
 
 
+@pytest.mark.parametrize("floor", [False, True])
+def test_cost_critic_target_floor_known_values(floor):
+    """One cost critic step against its loss computed by hand: y_c = c + gamma_c (1 - d) Q^c'(s', a'), and with
+    --cost-critic-floor Q^c' replaced by max(Q^c', 0). The target network's output bias is set to -3 so that every
+    Q^c' is negative: the floor then leaves y_c = c."""
+    from spgjax.agents.cost_critic import make_cost_critic
+    from spgjax.replay import Transition
+
+    config, _ = probe_config("td3-lag", **COST_PROBE, cost_critic_floor=floor)
+    critic = make_cost_critic(config, VecEnv(CostCountdown(), config.episode_length))
+    state = critic.init(jax.random.key(1), jnp.float32(1e-3))
+    out_layer = sorted(state.target_params["params"])[-1]  # Dense_N, the head, sorts last
+    target = jax.tree.map(lambda p: p, state.target_params)
+    target["params"][out_layer]["bias"] = jnp.full_like(target["params"][out_layer]["bias"], -3.0)
+    state = state.replace(target_params=target)
+    obs = jnp.array([[0.0], [0.25], [0.5], [0.75]])
+    batch = Transition(obs=obs, action=jnp.zeros((4, 1)), reward=jnp.zeros(4), next_obs=obs + 0.25,
+                       terminated=jnp.array([0.0, 0.0, 0.0, 1.0]), cost=jnp.array([1.0, 0.0, 1.0, 1.0]),
+                       constraints=jnp.zeros((4, 1)))
+    next_action = jnp.full((4, 1), 0.5)
+    gamma = 0.9
+    _, metrics = critic.update(state, batch, jnp.ones(4), next_action, jnp.float32(gamma))
+    next_qc = np.asarray(critic.networks.q1_apply(target, batch.next_obs, next_action))
+    assert (next_qc < 0).all()  # the case the floor is for
+    bootstrap = np.maximum(next_qc, 0.0) if floor else next_qc
+    y = np.asarray(batch.cost) + gamma * (1.0 - np.asarray(batch.terminated)) * bootstrap
+    qc = np.asarray(critic.networks.q1_apply(state.params, obs, batch.action))
+    loss = metrics["cost_critic_loss"]
+    np.testing.assert_allclose(float(loss.value / loss.weight), np.mean((qc - y) ** 2), rtol=1e-5)
+    if floor:
+        np.testing.assert_allclose(y, np.asarray(batch.cost))
+
+
 def _multiplier(value=0.0, lr=0.05):
     value = jnp.float32(value)
     return MultiplierState(value=value, opt_state=init_optimizer(value, lr),

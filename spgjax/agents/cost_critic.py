@@ -6,7 +6,7 @@ It has its own network (the reward critic's layout, one head), Adam optimiser an
     y_c = c + gamma_c (1 - d) Q^c'(s', mu'(s'))                               (``ops.td_target``)
 
 with c the cost indicator, the mean of the env's constraint signals or one of them (``--cost-signal``), and
-mu'(s') the reward side's target action. Its target follows it at the rate the caller gives (the reward
+mu'(s') the reward side's target action; with ``--cost-critic-floor``, Q^c' there is max(Q^c', 0). Its target follows it at the rate the caller gives (the reward
 side's: whenever the actor's target does).
 """
 
@@ -55,7 +55,7 @@ class CostCritic(NamedTuple):
 def make_cost_critic(config: TrainConfig, env) -> CostCritic:
     """The cost critic of ``config`` for ``env`` (a ``VecEnv``); a ``--cost-signal`` the env lacks is a
     ValueError naming the valid ones."""
-    signal, names = config.cost_signal, env.constraint_names
+    signal, names, floor = config.cost_signal, env.constraint_names, config.cost_critic_floor
     if signal != "indicator" and signal not in names + (("mean",) if names else ()):
         raise ValueError(f"--cost-signal {signal} is not a constraint signal of this env (it has: "
                          f"{', '.join(names) or 'none'}); valid: indicator"
@@ -75,6 +75,8 @@ def make_cost_critic(config: TrainConfig, env) -> CostCritic:
     def update(state: CostCriticState, batch: Transition, weights: jax.Array, next_action: jax.Array,
                gamma_c: jax.Array):
         next_qc = networks.q1_apply(state.target_params, batch.next_obs, next_action)
+        if floor:  # costs are at least 0, and so is every discounted sum of them
+            next_qc = jnp.maximum(next_qc, 0.0)
         costs = cost_signal(batch, signal, names)
         targets = jax.vmap(ops.td_target, in_axes=(0, 0, None, 0))(costs, batch.terminated, gamma_c, next_qc)
         params, opt_state, qc_loss, qc = gradient_step(loss, state.params, state.opt_state, batch, targets, weights)
