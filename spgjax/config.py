@@ -452,6 +452,21 @@ def declared_fields(traced: bool) -> dict[str, Field]:
     return fields
 
 
+# Each algorithm-declared field's name -> the algorithms that declare it (registry.Field), and its Field.
+DECLARED_BY: dict[str, tuple[str, ...]] = {}
+for _algorithm in ALGORITHMS:
+    for _field in _algorithm.fields:
+        DECLARED_BY[_field.name] = DECLARED_BY.get(_field.name, ()) + (_algorithm.name,)
+DECLARED = {**declared_fields(True), **declared_fields(False)}
+
+
+def foreign_settings(algo: str, settings: dict[str, Any]) -> list[str]:
+    """The names in ``settings`` that other algorithms declare and ``algo`` does not, set to other than their
+    default: settings ``algo`` would ignore."""
+    return [name for name, value in settings.items()
+            if name in DECLARED_BY and algo not in DECLARED_BY[name] and value != DECLARED[name].default]
+
+
 def _with_declared(shared: type, name: str) -> type:
     """``shared`` with every algorithm's own fields of its kind added (``declared_fields``); their docs and bounds
     are in each field's metadata."""
@@ -634,6 +649,11 @@ def resolve(overrides: dict[str, Any], preset: dict[str, Any] | None = None,
         raise ConfigError(f"the preset is for --algo {preset['algo']}, not --algo {algo}; drop --algo, or choose a "
                           f"preset of {algo}")
     given = {k: v for k, v in overrides.items() if v is not None}
+    foreign = foreign_settings(algo, given)
+    if foreign:  # one of another algorithm's settings would be recorded in config.json and have no effect
+        name = foreign[0]
+        raise ConfigError(f"--{_flag(name)} is a setting of {', '.join(DECLARED_BY[name])}, not of --algo {algo}; "
+                          f"drop it")
     env = given.get("env") or preset.get("env") or TrainConfig.env
     merged = {**defaults_for(algo, env), **preset, **given}
     unknown = set(merged) - set(TRAIN_FIELDS) - set(HPARAM_FIELDS)
@@ -679,4 +699,8 @@ def to_dict(train: TrainConfig, hparams: HParams) -> dict[str, Any]:
 
 
 def from_dict(data: dict[str, Any]) -> tuple[TrainConfig, HParams]:
-    return resolve({**data["train"], **data["hparams"]})
+    """config.json's configs. It records every field, other algorithms' own ones at the defaults of the version
+    that wrote it; those are left out, as they did nothing, so a later default cannot make it unreadable."""
+    settings = {**data["train"], **data["hparams"]}
+    algo = settings.get("algo", TrainConfig.algo)
+    return resolve({k: v for k, v in settings.items() if not (k in DECLARED_BY and algo not in DECLARED_BY[k])})

@@ -116,7 +116,8 @@ _SPG_FIELDS = (
           "SPGR+TD3: lambda's normaliser, mean |Q(s, a*)| (eq. 7.2) or mean |Q(s, mu(s))| (TD3+BC, the reference "
           "code).", traced=False, choices=SPGR_NORMALIZERS),
 )
-# The cost-aware algorithms' own settings (the Lagrangian methods and Safe-SPG): the cost critic and the multiplier.
+# The cost-aware algorithms' own settings: the cost critic's (every cost-aware agent's), then the Lagrange
+# multiplier's (the Lagrangian methods'; Safe-SPG has none).
 _COST_FIELDS = (
     Field("cost_gamma", 0.99,
           "Cost critic: discount gamma_c of its target y_c = c + gamma_c (1 - d) Q^c'(s', mu'(s')) (the Lagrangian "
@@ -124,6 +125,8 @@ _COST_FIELDS = (
     Field("cost_critic_lr", 1e-3,
           "Cost critic: Adam learning rate (OmniSafe's off-policy Lagrangian methods: 1e-3).",
           low=0.0, low_closed=False),
+)
+_MULTIPLIER_FIELDS = (
     Field("lambda_init", 0.0,
           "Lagrangian methods: the multiplier's initial value (OmniSafe's TD3-Lag and DDPG-Lag on PointGoal: 0).",
           low=0.0),
@@ -146,7 +149,7 @@ _COST_FIELDS = (
 )
 # The settings of the cost critic Q^c(s, a) that the off-policy cost-aware agents share (agents.cost_critic): the
 # Lagrangian methods, Safe-SPG and SAC-Lag, beside the cost fields above. PPO-Lag's cost value is its own.
-_COST_CRITIC_FIELDS = _COST_FIELDS + (
+_COST_CRITIC_FIELDS = (
     Field("cost_critic_floor", False,
           "Cost critic: bootstrap from max(Q^c'(s', mu'(s')), 0) (not OmniSafe's, nor the thesis'). Costs are at "
           "least 0, so a negative Q^c' is the critic's own error, and a bootstrap from it spreads it; an actor that "
@@ -217,9 +220,11 @@ ALGORITHMS += (
     # The field's off-policy safe baselines (OmniSafe's DDPGLag and TD3Lag; not in the thesis): the reward
     # algorithm's networks and settings, a cost critic with gamma_c 0.99, and a Lagrange multiplier.
     Algorithm("ddpg-lag", "DDPG-Lag (DDPG with a cost critic and a Lagrange multiplier; OmniSafe)", "off-policy",
-              _LAGRANGIAN, _DDPG, needs_cost=True, parts=COST_AWARE_PARTS, fields=_COST_CRITIC_FIELDS),
+              _LAGRANGIAN, _DDPG, needs_cost=True, parts=COST_AWARE_PARTS,
+              fields=_COST_FIELDS + _MULTIPLIER_FIELDS + _COST_CRITIC_FIELDS),
     Algorithm("td3-lag", "TD3-Lag (TD3 with a cost critic and a Lagrange multiplier; OmniSafe)", "off-policy",
-              _LAGRANGIAN, _TD3, needs_cost=True, parts=COST_AWARE_PARTS, fields=_COST_CRITIC_FIELDS),
+              _LAGRANGIAN, _TD3, needs_cost=True, parts=COST_AWARE_PARTS,
+              fields=_COST_FIELDS + _MULTIPLIER_FIELDS + _COST_CRITIC_FIELDS),
 )
 ALGORITHMS += (
     # Safe-SPG (thesis 5.4.2.1, Alg. 6) with SPG's networks and critic (Table 7.2) and the settings of its
@@ -230,7 +235,8 @@ ALGORITHMS += (
                   actor_hidden=(400, 300), critic_hidden=(400, 300), critic_action_layer=1, num_critics=1,
                   policy_delay=1, target_smoothing=False, batch_size=64, actor_lr=1e-3, critic_lr=1e-4,
                   spg_samples=16, sigma2_start=1.0, cost_gamma=0.4, safe_delta1=0.05), needs_cost=True,
-              parts=COST_AWARE_PARTS, checks=("chunked_search",), fields=_SPG_FIELDS + _COST_CRITIC_FIELDS + _SAFE_SPG_FIELDS),
+              parts=COST_AWARE_PARTS, checks=("chunked_search",),
+              fields=_SPG_FIELDS + _COST_FIELDS + _COST_CRITIC_FIELDS + _SAFE_SPG_FIELDS),
 )
 
 # PPO's and PPO-Lag's own settings (config.py adds them to TrainConfig and HParams; the CLI gives each a flag).
@@ -315,7 +321,8 @@ ALGORITHMS += (
     # value network at Adam 3e-4 as OmniSafe's critics.
     Algorithm("ppo-lag", "PPO-Lag (PPO with a cost value function and a Lagrange multiplier; OmniSafe)", "on-policy",
               "spgjax.agents.ppo:make_agent", dict(_PPO, lambda_init=0.001, lambda_lr=0.035, cost_critic_lr=3e-4),
-              needs_cost=True, deterministic_actor=False, parts={}, fields=_PPO_FIELDS + _COST_FIELDS,
+              needs_cost=True, deterministic_actor=False, parts={},
+              fields=_PPO_FIELDS + _COST_FIELDS + _MULTIPLIER_FIELDS,
               checks=("ppo_rollout", "cost_indicator_only"),
               env_defaults={env: _PPO_POINTGOAL for env in ("pointgoal0", "pointgoal1", "pointgoal2")}),
 )
@@ -355,7 +362,7 @@ ALGORITHMS += (
               "off-policy", "spgjax.agents.sac:make_lag_agent", _SAC, needs_cost=True, deterministic_actor=False,
               parts={**{part: tuple(f"agent.{path}" for path in paths) for part, paths in _SAC_PARTS.items()},
                      "cost_critic": ("cost_critic.params", "cost_critic.target_params")},
-              fields=_SAC_FIELDS + _COST_CRITIC_FIELDS, soft_values=True),
+              fields=_SAC_FIELDS + _COST_FIELDS + _MULTIPLIER_FIELDS + _COST_CRITIC_FIELDS, soft_values=True),
 )
 REGISTRY: dict[str, Algorithm] = {a.name: a for a in ALGORITHMS}
 ALGOS: tuple[str, ...] = tuple(REGISTRY)

@@ -120,3 +120,26 @@ def test_make_train_fills_a_hand_built_per_schedule(monkeypatch):
     make_train(config, env=VecEnv(ConstantReward(), 10))
     # per_beta_steps 0 follows the run (201 updates), not a 1-update schedule that puts beta at 1 at once.
     assert config.per_beta_steps == 0 and seen["args"][4] == config.total_updates == 201
+
+
+def test_another_algorithms_setting_is_refused_and_old_config_files_still_read():
+    """A setting that only other algorithms declare (registry.Field) would have no effect: resolve refuses it in one
+    line naming who has it. At its default it is no choice and passes. config.json, which records every field,
+    reads back even where another algorithm's field holds a value that is no longer its default."""
+    from spgjax.config import DECLARED, from_dict, to_dict
+
+    with pytest.raises(ConfigError, match=r"^--lambda-lr is a setting of ddpg-lag, td3-lag, .*not of --algo td3; "):
+        resolve({"algo": "td3", "lambda_lr": 1e-3})
+    with pytest.raises(ConfigError, match="not of --algo safe-spg"):  # Safe-SPG has a cost critic, no multiplier
+        resolve({"algo": "safe-spg", "lambda_lr": 1e-3})
+    with pytest.raises(ConfigError, match="--cost-critic-floor is a setting of .*not of --algo ppo-lag"):
+        resolve({"algo": "ppo-lag", "cost_critic_floor": True})
+    with pytest.raises(ConfigError, match="--search-unroll is a setting of spg"):
+        resolve({"algo": "td3", "search_unroll": False})
+    assert resolve({"algo": "td3", "lambda_lr": DECLARED["lambda_lr"].default})[1].lambda_lr == 5e-7
+    lagrangian = {"algo": "td3-lag", "env": "pointgoal1", "lambda_lr": 1e-3, "cost_critic_floor": True}
+    assert resolve(lagrangian)[0].cost_critic_floor
+    saved = to_dict(*resolve({"algo": "td3", "env": "hopper"}))
+    saved["hparams"]["lambda_lr"] = 1e-3  # a default that has since changed, in a file written for td3
+    train, hparams = from_dict(saved)
+    assert (train.algo, train.env, hparams.lambda_lr) == ("td3", "hopper", 5e-7)
