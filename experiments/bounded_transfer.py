@@ -14,7 +14,8 @@ Stages (presets btl-stage0/1/2, btl-baseline-stage1/2 and btl-td3-lag in experim
 Every transfer chain starts from the one stage 0. Each stage is a plain run.py run: a finished one (summary.json and its
 final checkpoint) is skipped, one with a checkpoint is resumed (``--resume``), one stopped before its first
 checkpoint is started again, so the same command continues a chain after a kill at any stage. ``--set`` passes
-a run.py flag to every stage (``--set eval-every=10000``); ``--stage-set 1:actor-lr=3e-4`` to one. ``--envs``
+a run.py flag to every stage whose algorithm has it (``--set eval-every=10000``; ``spg-samples=8`` skips stage 0's
+DDPG and TD3-Lag); ``--stage-set 1:actor-lr=3e-4`` to the stages of one level. ``--envs``
 puts the stages on other envs (the baseline chain runs on any three with one observation size, which is how
 the tests run a chain fast).
 ``--keep KEEP`` copies each finished stage's small files to the same place under KEEP, with its parts file
@@ -46,12 +47,22 @@ from spgjax.transfer import PARTS_FILE, parts_step, save_parts  # noqa: E402
 CHAINS = ("safe", "baseline", "td3-lag")
 
 
-def pairs_to_flags(pairs: list[str]) -> list[str]:
-    """``["eval-every=10000", "no-search-unroll"]`` -> run.py flags."""
+def pairs_to_flags(pairs: list[str], algo: str | None = None) -> list[str]:
+    """``["eval-every=10000", "no-search-unroll"]`` -> run.py flags. With ``algo``, a pair naming a setting that
+    other algorithms declare and ``algo`` does not is left out: a chain's or a suite's pairs go to every run that
+    has the setting (run.py refuses another algorithm's setting)."""
+    from spgjax.config import DECLARED_BY
+
     flags = []
     for pair in pairs:
         name, eq, value = pair.partition("=")
-        flags += [f"--{name.lstrip('-')}"] + (value.split() if eq else [])
+        name = name.lstrip("-")
+        field = name.replace("-", "_")
+        if not eq and field.startswith("no_") and field[3:] in DECLARED_BY:
+            field = field[3:]  # a bool's --no-flag
+        if algo is not None and field in DECLARED_BY and algo not in DECLARED_BY[field]:
+            continue
+        flags += [f"--{name}"] + (value.split() if eq else [])
     return flags
 
 
@@ -79,7 +90,7 @@ def run_stage(folder: str, argv: list[str], log) -> int:
 
 def stages(args) -> list[tuple[str, list[str]]]:
     """(folder, run.py argv) of every stage, in the order they run."""
-    common = pairs_to_flags(args.set) + ["--seeds", str(args.seeds)]
+    common = ["--seeds", str(args.seeds)]
     if args.num_envs:
         common += ["--num-envs", str(args.num_envs)]
     if args.quiet:
@@ -90,13 +101,14 @@ def stages(args) -> list[tuple[str, list[str]]]:
         if stage not in ("0", "1", "2") or not pair:
             raise SystemExit(f"bounded_transfer.py: error: --stage-set {item!r}: expected STAGE:FLAG=VALUE with STAGE "
                              "0, 1 or 2")
-        per_stage[int(stage)] += pairs_to_flags([pair])
+        per_stage[int(stage)].append(pair)
 
     def argv(preset: str, stage: int, *extra: str) -> list[str]:
         env = ["--env", args.envs[stage]]
         if stage == 0 and not args.envs[0].startswith("pointgoal"):
             env.append("--no-pointgoal-full-obs")  # the stage-0 preset's PointGoal option
-        return ["--preset", preset, "--steps", str(args.steps[stage]), *env, *common, *per_stage[stage], *extra]
+        return ["--preset", preset, "--steps", str(args.steps[stage]), *env,
+                *pairs_to_flags(args.set + per_stage[stage], PRESETS[preset]["algo"]), *common, *extra]
 
     stage0 = os.path.join(args.out, "stage0")
     # TD3-Lag alone needs no stage 0, so a process running only it can start beside the one that trains stage 0.

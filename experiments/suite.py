@@ -123,8 +123,8 @@ SECTIONS: dict[str, dict] = {
     # the thesis' DDPG value (Table 7.2) and the registry's for the others, so that members differ by method alone.
     "7.4-pointgoal1": dict(
         what="PointGoal1 at one length: TD3, TD3-Lag (OmniSafe's multiplier lr and one that travels, and the "
-             "latter with the actor pre-activation penalty), DDPG and DDPG + Safety Layer, Safe-SPG, SPG; and the "
-             "penalised TD3-Lag at replay ratio 1",
+             "latter with the actor pre-activation penalty, and with it and the cost critic's floor), DDPG and DDPG "
+             "+ Safety Layer, Safe-SPG, SPG; and the penalised TD3-Lag at replay ratio 1",
         envs=("pointgoal1",),
         programs={"td3": (None, dict(algo="td3", **POINTGOAL_CPU), None),
                   "td3-lag": (None, dict(algo="td3-lag", **POINTGOAL_CPU),
@@ -139,6 +139,12 @@ SECTIONS: dict[str, dict] = {
                   "ddpg-sl": (None, dict(algo="ddpg", gamma=0.99, safety_layer=True, **POINTGOAL_CPU), None),
                   "safe-spg": (None, dict(algo="safe-spg", **POINTGOAL_CPU), None),
                   "spg": (None, dict(algo="spg", **POINTGOAL_CPU), None),
+                  # td3-lag-penalty with the cost critic's bootstrap floored at 0 (--cost-critic-floor; not
+                  # OmniSafe's): with or without the penalty, a seed's mean Q^c over replayed pairs stayed below 0
+                  # (-0.8 to -1.9 over its first 100k steps; -8.8 at 500k unpenalised) while its episodes cost 18-94.
+                  "td3-lag-floor": (None, dict(algo="td3-lag", actor_preactivation_penalty=PENALTY,
+                                               cost_critic_floor=True, **POINTGOAL_CPU),
+                                    dict(lambda_lr=[LAMBDA_LR_TRAVEL])),
                   # The ratio-1 pair's other half: td3-lag-penalty at four times the updates per env step.
                   "td3-lag-ratio1": (None, dict(algo="td3-lag", actor_preactivation_penalty=PENALTY,
                                                 **{**POINTGOAL_CPU, "updates_per_step": 1.0}),
@@ -205,7 +211,8 @@ def programs(args) -> list[tuple[str, str, list[str]]]:
                 argv += ["--backend", LEARNING_BACKEND]
             for field, values in (grid or {}).items():
                 argv += ["--grid", f"{field.replace('_', '-')}={','.join(f'{v:g}' for v in values)}"]
-            argv += ["--seeds", str(args.seeds)] + pairs_to_flags(args.set)
+            algo = settings.get("algo") or PRESETS[preset]["algo"]
+            argv += ["--seeds", str(args.seeds)] + pairs_to_flags(args.set, algo)
             if args.steps:
                 argv += whole_updates(argv, args.steps)
             # gym:HalfCheetah-v5's folder is gym-HalfCheetah-v5 (no colon in a path that may travel in archives).
@@ -302,7 +309,7 @@ def main(argv=None) -> int:
     parser.add_argument("--envs", nargs="+", default=None, help="the envs (default: the section's)")
     parser.add_argument("--programs", nargs="+", default=None, metavar="NAME",
                         help="only these of the section's programs (default: all; --dry-run lists them)")
-    parser.add_argument("--set", nargs="*", default=[], metavar="FLAG=VALUE", help="a run.py flag for every program")
+    parser.add_argument("--set", nargs="*", default=[], metavar="FLAG=VALUE", help="a run.py flag for every program whose algorithm has it")
     parser.add_argument("--keep", default=None, metavar="KEEP",
                         help="copy each finished program's small files (config, metrics, summary, timing; no "
                              "checkpoints) to KEEP/SECTION/..., and skip a program finished there")

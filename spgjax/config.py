@@ -622,8 +622,10 @@ def with_run_defaults(train: TrainConfig, hparams: HParams, given_or=_given_or) 
     Python's; a loop whose hyperparameters may be traced (an init jitted or vmapped over them) passes jnp.where's,
     so that both fill the defaults by this one rule."""
     lengths = run_lengths(train)
-    train_changes = {k: lengths[k] for k in RUN_LENGTH_FIELDS if k in TRAIN_FIELDS and not getattr(train, k)}
-    hp_changes = {k: given_or(getattr(hparams, k), lengths[k]) for k in RUN_LENGTH_FIELDS if k in HPARAM_FIELDS}
+    # Only the run's own schedules: another algorithm's keeps its default, which resolve reads as no choice.
+    own = [k for k in RUN_LENGTH_FIELDS if k not in DECLARED_BY or train.algo in DECLARED_BY[k]]
+    train_changes = {k: lengths[k] for k in own if k in TRAIN_FIELDS and not getattr(train, k)}
+    hp_changes = {k: given_or(getattr(hparams, k), lengths[k]) for k in own if k in HPARAM_FIELDS}
     if hparams.expl_noise_end is None:
         hp_changes["expl_noise_end"] = hparams.expl_noise
     return dataclasses.replace(train, **train_changes), dataclasses.replace(hparams, **hp_changes)

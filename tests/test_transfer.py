@@ -192,6 +192,14 @@ def test_chain_plan_wires_each_stage_to_its_source(tmp_path):
     assert [flag(full[f"td3-lag/stage{s}"], "--env") for s in (1, 2)] == ["pointgoal1", "pointgoal2"]
     assert all(flag(full[f"td3-lag/stage{s}"], "--init-from") is None for s in (1, 2))
     assert list(plan("--chains", "td3-lag")) == ["td3-lag/stage1", "td3-lag/stage2"]
+    # --set and --stage-set pairs reach the stages whose algorithm has them: SPG's M skips DDPG and TD3-Lag, a
+    # shared setting goes everywhere (run.py refuses another algorithm's setting).
+    pairs = plan("--set", "spg-samples=4", "eval-every=200", "--stage-set", "1:no-search-unroll")
+    assert flag(pairs["stage0"], "--eval-every") == "200" and "--spg-samples" not in pairs["stage0"]
+    assert flag(pairs["safe-gc0.4/stage2"], "--spg-samples") == "4" and flag(pairs["baseline/stage1"], "--spg-samples")
+    assert "--no-search-unroll" in pairs["baseline/stage1"] and "--no-search-unroll" not in pairs["baseline/stage2"]
+    assert "--no-search-unroll" not in pairs["td3-lag/stage1"] and "--spg-samples" not in pairs["td3-lag/stage2"]
+    assert flag(pairs["td3-lag/stage2"], "--eval-every") == "200"
 
 
 def test_chain_report_on_synthetic_stages(tmp_path):
