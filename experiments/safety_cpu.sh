@@ -5,7 +5,7 @@
 # chunk); run it again to go on.
 #   1. PointGoal1 at 500k steps a run, 3 seeds (suite section 7.4-pointgoal1): TD3, TD3-Lag at OmniSafe's
 #      multiplier lr and at one that travels (that one also with the actor pre-activation penalty, and with it
-#      and the cost critic's floor), DDPG and DDPG + Safety Layer, Safe-SPG, SPG, all at 16 envs per seed and
+#      and a pessimistic cost critic), DDPG and DDPG + Safety Layer, Safe-SPG, SPG, all at 16 envs per seed and
 #      replay ratio 1/4; and the penalised TD3-Lag at ratio 1.
 #   2. Bounded Transfer Learning at 500k steps a stage, 3 seeds: stage 0 (DDPG, level 0), Safe-SPG at gamma_c 0.4
 #      and 0.65 on levels 1 and 2, Baseline-SPG, and TD3-Lag from scratch; the actor pre-activation penalty in

@@ -123,8 +123,8 @@ SECTIONS: dict[str, dict] = {
     # the thesis' DDPG value (Table 7.2) and the registry's for the others, so that members differ by method alone.
     "7.4-pointgoal1": dict(
         what="PointGoal1 at one length: TD3, TD3-Lag (OmniSafe's multiplier lr and one that travels, and the "
-             "latter with the actor pre-activation penalty, and with it and the cost critic's floor), DDPG and DDPG "
-             "+ Safety Layer, Safe-SPG, SPG; and the penalised TD3-Lag at replay ratio 1",
+             "latter with the actor pre-activation penalty, and with it and a pessimistic cost critic), DDPG and "
+             "DDPG + Safety Layer, Safe-SPG, SPG; and the penalised TD3-Lag at replay ratio 1",
         envs=("pointgoal1",),
         programs={"td3": (None, dict(algo="td3", **POINTGOAL_CPU), None),
                   "td3-lag": (None, dict(algo="td3-lag", **POINTGOAL_CPU),
@@ -139,12 +139,13 @@ SECTIONS: dict[str, dict] = {
                   "ddpg-sl": (None, dict(algo="ddpg", gamma=0.99, safety_layer=True, **POINTGOAL_CPU), None),
                   "safe-spg": (None, dict(algo="safe-spg", **POINTGOAL_CPU), None),
                   "spg": (None, dict(algo="spg", **POINTGOAL_CPU), None),
-                  # td3-lag-penalty with the cost critic's bootstrap floored at 0 (--cost-critic-floor; not
-                  # OmniSafe's): with or without the penalty, a seed's mean Q^c over replayed pairs stayed below 0
-                  # (-0.8 to -1.9 over its first 100k steps; -8.8 at 500k unpenalised) while its episodes cost 18-94.
-                  "td3-lag-floor": (None, dict(algo="td3-lag", actor_preactivation_penalty=PENALTY,
-                                               cost_critic_floor=True, **POINTGOAL_CPU),
-                                    dict(lambda_lr=[LAMBDA_LR_TRAVEL])),
+                  # td3-lag-penalty with a pessimistic cost critic (not OmniSafe's): the largest of two cost
+                  # critics' values in the bootstrap (--cost-critics 2), floored at 0 (--cost-critic-floor). Once
+                  # lambda weighed, td3-lag-penalty's mean Q^c fell to -0.6-0.2 by 200k on episodes costing about
+                  # 100 (a discounted cost near 10): the actor seeks out the actions the cost critic underrates.
+                  "td3-lag-pessimistic": (None, dict(algo="td3-lag", actor_preactivation_penalty=PENALTY,
+                                                     cost_critics=2, cost_critic_floor=True, **POINTGOAL_CPU),
+                                          dict(lambda_lr=[LAMBDA_LR_TRAVEL])),
                   # The ratio-1 pair's other half: td3-lag-penalty at four times the updates per env step.
                   "td3-lag-ratio1": (None, dict(algo="td3-lag", actor_preactivation_penalty=PENALTY,
                                                 **{**POINTGOAL_CPU, "updates_per_step": 1.0}),

@@ -43,6 +43,15 @@ def clipped_double_q(next_qs: jax.Array) -> jax.Array:
     return jnp.min(next_qs, axis=0)
 
 
+def pessimistic_cost_q(next_qcs: jax.Array) -> jax.Array:
+    """max_i Q^c'_i(s', a') over the cost critic ensemble of one transition (one critic: its value). The mirror of
+    clipped double Q: an actor that minimises Q^c moves to the actions it underrates, as one that maximises Q does
+    to those Q overrates, and the largest of two estimates counters that as TD3's smallest does on the reward
+    side (not in OmniSafe, whose cost critic is one network)."""
+    chex.assert_rank(next_qcs, 1)
+    return jnp.max(next_qcs, axis=0)
+
+
 def polyak(online, target, tau: jax.Array):
     """target <- (1 - tau) target + tau online, leaf by leaf (DDPG Alg. 3 line 15)."""
     return optax.incremental_update(online, target, step_size=tau)

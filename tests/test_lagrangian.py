@@ -49,15 +49,16 @@ def test_cost_critic_learns_the_analytic_value(cost_gamma, signal, scale):
     np.testing.assert_allclose(_qc(trainer, state, obs), truth, atol=0.05)
 
 
-@pytest.mark.parametrize("floor", [False, True])
-def test_cost_critic_target_floor_known_values(floor):
-    """One cost critic step against its loss computed by hand: y_c = c + gamma_c (1 - d) Q^c'(s', a'), and with
-    --cost-critic-floor Q^c' replaced by max(Q^c', 0). The target network's output bias is set to -3 so that every
-    Q^c' is negative: the floor then leaves y_c = c."""
+@pytest.mark.parametrize("floor, critics", [(False, 1), (True, 1), (False, 2)])
+def test_cost_critic_targets_known_values(floor, critics):
+    """One cost critic step against its loss computed by hand: y_c = c + gamma_c (1 - d) Q^c'(s', a') with Q^c' the
+    largest of the --cost-critics targets' values, and with --cost-critic-floor max(Q^c', 0); the loss sums the
+    critics' weighted squared errors. The target networks' output bias is set to -3 so that every Q^c' is negative:
+    the floor then leaves y_c = c."""
     from spgjax.agents.cost_critic import make_cost_critic
     from spgjax.replay import Transition
 
-    config, _ = probe_config("td3-lag", **COST_PROBE, cost_critic_floor=floor)
+    config, _ = probe_config("td3-lag", **COST_PROBE, cost_critic_floor=floor, cost_critics=critics)
     critic = make_cost_critic(config, VecEnv(CostCountdown(), config.episode_length))
     state = critic.init(jax.random.key(1), jnp.float32(1e-3))
     out_layer = sorted(state.target_params["params"])[-1]  # Dense_N, the head, sorts last
@@ -71,13 +72,17 @@ def test_cost_critic_target_floor_known_values(floor):
     next_action = jnp.full((4, 1), 0.5)
     gamma = 0.9
     _, metrics = critic.update(state, batch, jnp.ones(4), next_action, jnp.float32(gamma))
-    next_qc = np.asarray(critic.networks.q1_apply(target, batch.next_obs, next_action))
-    assert (next_qc < 0).all()  # the case the floor is for
-    bootstrap = np.maximum(next_qc, 0.0) if floor else next_qc
+    next_qcs = np.asarray(critic.networks.critic_apply(target, batch.next_obs, next_action))  # [N, B]
+    assert next_qcs.shape == (critics, 4) and (next_qcs < 0).all()  # the case the floor is for
+    if critics > 1:
+        assert np.abs(next_qcs[0] - next_qcs[1]).min() > 1e-4  # independent initialisations: the max chooses
+    bootstrap = next_qcs.max(axis=0)
+    bootstrap = np.maximum(bootstrap, 0.0) if floor else bootstrap
     y = np.asarray(batch.cost) + gamma * (1.0 - np.asarray(batch.terminated)) * bootstrap
-    qc = np.asarray(critic.networks.q1_apply(state.params, obs, batch.action))
+    qcs = np.asarray(critic.networks.critic_apply(state.params, obs, batch.action))
     loss = metrics["cost_critic_loss"]
-    np.testing.assert_allclose(float(loss.value / loss.weight), np.mean((qc - y) ** 2), rtol=1e-5)
+    np.testing.assert_allclose(float(loss.value / loss.weight), np.sum(np.mean((qcs - y) ** 2, axis=1)), rtol=1e-5)
+    np.testing.assert_allclose(float(metrics["qc_mean"].value / metrics["qc_mean"].weight), qcs[0].mean(), rtol=1e-5)
     if floor:
         np.testing.assert_allclose(y, np.asarray(batch.cost))
 

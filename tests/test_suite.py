@@ -105,7 +105,7 @@ def test_pointgoal1_section_programs():
     plan = {label: argv for label, _, argv in suite.programs(args)}
     assert sorted(plan) == sorted(f"pointgoal1/{name}" for name in
                                   ("td3", "td3-lag", "td3-lag-penalty", "ddpg", "ddpg-sl", "safe-spg", "spg",
-                                   "td3-lag-floor", "td3-lag-ratio1"))
+                                   "td3-lag-pessimistic", "td3-lag-ratio1"))
     resolved = {label: suite.program_config(argv) for label, argv in plan.items()}
     configs = {label: config for label, (_, config, _) in resolved.items()}
     hparams = {label: values for label, (_, _, values) in resolved.items()}
@@ -114,11 +114,13 @@ def test_pointgoal1_section_programs():
         assert config.updates_per_step == (1.0 if label.endswith("ratio1") else 0.25), label
     assert configs["pointgoal1/ddpg-sl"].safety_layer and not configs["pointgoal1/ddpg"].safety_layer
     # The ratio-1 pair differs by the ratio alone: both at the travelling lr, both with the penalty.
-    for label in ("pointgoal1/td3-lag-penalty", "pointgoal1/td3-lag-floor", "pointgoal1/td3-lag-ratio1"):
+    for label in ("pointgoal1/td3-lag-penalty", "pointgoal1/td3-lag-pessimistic", "pointgoal1/td3-lag-ratio1"):
         assert hparams[label].actor_preactivation_penalty == suite.PENALTY > 0, label
         assert plan[label][plan[label].index("--grid") + 1] == f"lambda-lr={suite.LAMBDA_LR_TRAVEL:g}", label
     assert hparams["pointgoal1/td3-lag"].actor_preactivation_penalty == 0
-    assert [label for label, config in configs.items() if config.cost_critic_floor] == ["pointgoal1/td3-lag-floor"]
+    pessimistic = [label for label, config in configs.items() if config.cost_critic_floor or config.cost_critics > 1]
+    assert pessimistic == ["pointgoal1/td3-lag-pessimistic"]
+    assert configs["pointgoal1/td3-lag-pessimistic"].cost_critics == 2
     lag = plan["pointgoal1/td3-lag"]
     assert lag[lag.index("--grid") + 1] == f"lambda-lr=5e-07,{suite.LAMBDA_LR_TRAVEL:g}"
     # 5e-7 over OmniSafe's 3M steps, spread over the 31,250 multiplier steps of 500k env steps at 16 envs.

@@ -6,7 +6,9 @@ It has its own network (the reward critic's layout, one head), Adam optimiser an
     y_c = c + gamma_c (1 - d) Q^c'(s', mu'(s'))                               (``ops.td_target``)
 
 with c the cost indicator, the mean of the env's constraint signals or one of them (``--cost-signal``), and
-mu'(s') the reward side's target action; with ``--cost-critic-floor``, Q^c' there is max(Q^c', 0). Its target follows it at the rate the caller gives (the reward
+mu'(s') the reward side's target action. With ``--cost-critics N`` there are N networks, each fitted on that
+target, with Q^c' the largest of their targets' values (``ops.pessimistic_cost_q``); the agents read the first.
+With ``--cost-critic-floor``, Q^c' is max(Q^c', 0). Its target follows it at the rate the caller gives (the reward
 side's: whenever the actor's target does).
 """
 
@@ -44,7 +46,7 @@ def cost_signal(batch: Transition, signal: str, names: tuple[str, ...]) -> jax.A
 
 
 class CostCritic(NamedTuple):
-    networks: Networks  # num_critics 1: apply with ``networks.q1_apply(params, obs, action)``
+    networks: Networks  # num_critics --cost-critics: the agents read the first, ``networks.q1_apply``
     init: Callable[[jax.Array, jax.Array], CostCriticState]  # (key, learning rate) -> state
     # (state, batch, weights, next_action, gamma_c) -> (state, metrics): one Adam step of the online critic
     # (its target untouched), metrics qc_mean and cost_critic_loss.
@@ -60,21 +62,23 @@ def make_cost_critic(config: TrainConfig, env) -> CostCritic:
         raise ValueError(f"--cost-signal {signal} is not a constraint signal of this env (it has: "
                          f"{', '.join(names) or 'none'}); valid: indicator"
                          + (", mean, " + ", ".join(names) if names else ""))
-    # One cost critic with the reward critic's layout (OmniSafe's DDPGLag and TD3Lag use one).
+    # The reward critic's layout; one network by default, as OmniSafe's DDPGLag and TD3Lag have.
     networks = make_networks(env.obs_size, env.action_size, config.actor_hidden, config.critic_hidden,
-                             config.critic_action_layer, num_critics=1)
+                             config.critic_action_layer, num_critics=config.cost_critics)
 
     def init(key: jax.Array, learning_rate: jax.Array) -> CostCriticState:
         params = networks.critic_init(key)
         return CostCriticState(params=params, target_params=params, opt_state=init_optimizer(params, learning_rate))
 
     def loss(params, batch, targets, weights):
-        qc = networks.critic_apply(params, batch.obs, batch.action)[0]  # [B]
-        return jnp.mean(weights * jnp.square(qc - targets)), qc
+        qcs = networks.critic_apply(params, batch.obs, batch.action)  # [N, B]
+        # As the reward critics' loss: importance-weighted squared errors, the critics summed.
+        return jnp.sum(jnp.mean(weights[None] * jnp.square(qcs - targets[None]), axis=1)), qcs[0]
 
     def update(state: CostCriticState, batch: Transition, weights: jax.Array, next_action: jax.Array,
                gamma_c: jax.Array):
-        next_qc = networks.q1_apply(state.target_params, batch.next_obs, next_action)
+        next_qcs = networks.critic_apply(state.target_params, batch.next_obs, next_action)  # [N, B]
+        next_qc = jax.vmap(ops.pessimistic_cost_q, in_axes=1)(next_qcs)
         if floor:  # costs are at least 0, and so is every discounted sum of them
             next_qc = jnp.maximum(next_qc, 0.0)
         costs = cost_signal(batch, signal, names)
