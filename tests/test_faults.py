@@ -154,11 +154,11 @@ def test_a_full_disk_is_one_line_and_the_folder_resumes(small_disk):
               if (out / "checkpoints").exists() else False, proc)
     # Another process fills the disk: the next checkpoint has no room.
     filler = disk / "filler"
-    with open(filler, "wb") as f:
+    # Unbuffered: a buffered file's close would flush what the failed write left and raise ENOSPC itself.
+    with open(filler, "wb", buffering=0) as f:
         try:
             while True:
                 f.write(b"\0" * 65536)
-                f.flush()
         except OSError:
             pass
     _, err = proc.communicate(timeout=120)
