@@ -51,16 +51,16 @@ def pairs_to_flags(pairs: list[str], algo: str | None = None) -> list[str]:
     """``["eval-every=10000", "no-search-unroll"]`` -> run.py flags. With ``algo``, a pair naming a setting that
     other algorithms declare and ``algo`` does not is left out: a chain's or a suite's pairs go to every run that
     has the setting (run.py refuses another algorithm's setting)."""
-    from spgjax.config import DECLARED_BY
+    from spgjax.config import DECLARED, is_foreign
 
     flags = []
     for pair in pairs:
         name, eq, value = pair.partition("=")
         name = name.lstrip("-")
         field = name.replace("-", "_")
-        if not eq and field.startswith("no_") and field[3:] in DECLARED_BY:
+        if not eq and field.startswith("no_") and field[3:] in DECLARED:
             field = field[3:]  # a bool's --no-flag
-        if algo is not None and field in DECLARED_BY and algo not in DECLARED_BY[field]:
+        if algo is not None and is_foreign(field, algo):
             continue
         flags += [f"--{name}"] + (value.split() if eq else [])
     return flags

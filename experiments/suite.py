@@ -310,7 +310,8 @@ def main(argv=None) -> int:
     parser.add_argument("--envs", nargs="+", default=None, help="the envs (default: the section's)")
     parser.add_argument("--programs", nargs="+", default=None, metavar="NAME",
                         help="only these of the section's programs (default: all; --dry-run lists them)")
-    parser.add_argument("--set", nargs="*", default=[], metavar="FLAG=VALUE", help="a run.py flag for every program whose algorithm has it")
+    parser.add_argument("--set", nargs="*", default=[], metavar="FLAG=VALUE",
+                        help="a run.py flag for every program whose algorithm has it")
     parser.add_argument("--keep", default=None, metavar="KEEP",
                         help="copy each finished program's small files (config, metrics, summary, timing; no "
                              "checkpoints) to KEEP/SECTION/..., and skip a program finished there")

@@ -452,19 +452,21 @@ def declared_fields(traced: bool) -> dict[str, Field]:
     return fields
 
 
-# Each algorithm-declared field's name -> the algorithms that declare it (registry.Field), and its Field.
-DECLARED_BY: dict[str, tuple[str, ...]] = {}
-for _algorithm in ALGORITHMS:
-    for _field in _algorithm.fields:
-        DECLARED_BY[_field.name] = DECLARED_BY.get(_field.name, ()) + (_algorithm.name,)
+# Each algorithm-declared field (registry.Field) by name, and the algorithms that declare it.
 DECLARED = {**declared_fields(True), **declared_fields(False)}
+DECLARED_BY: dict[str, tuple[str, ...]] = {
+    name: tuple(a.name for a in ALGORITHMS if any(f.name == name for f in a.fields)) for name in DECLARED}
+
+
+def is_foreign(name: str, algo: str) -> bool:
+    """Whether ``name`` is a setting that other algorithms declare and ``algo`` does not (one it would ignore)."""
+    return name in DECLARED_BY and algo not in DECLARED_BY[name]
 
 
 def foreign_settings(algo: str, settings: dict[str, Any]) -> list[str]:
-    """The names in ``settings`` that other algorithms declare and ``algo`` does not, set to other than their
-    default: settings ``algo`` would ignore."""
-    return [name for name, value in settings.items()
-            if name in DECLARED_BY and algo not in DECLARED_BY[name] and value != DECLARED[name].default]
+    """The names in ``settings`` that are foreign to ``algo`` (``is_foreign``) and set to other than their
+    default."""
+    return [name for name, value in settings.items() if is_foreign(name, algo) and value != DECLARED[name].default]
 
 
 def _with_declared(shared: type, name: str) -> type:
@@ -623,7 +625,7 @@ def with_run_defaults(train: TrainConfig, hparams: HParams, given_or=_given_or) 
     so that both fill the defaults by this one rule."""
     lengths = run_lengths(train)
     # Only the run's own schedules: another algorithm's keeps its default, which resolve reads as no choice.
-    own = [k for k in RUN_LENGTH_FIELDS if k not in DECLARED_BY or train.algo in DECLARED_BY[k]]
+    own = [k for k in RUN_LENGTH_FIELDS if not is_foreign(k, train.algo)]
     train_changes = {k: lengths[k] for k in own if k in TRAIN_FIELDS and not getattr(train, k)}
     hp_changes = {k: given_or(getattr(hparams, k), lengths[k]) for k in own if k in HPARAM_FIELDS}
     if hparams.expl_noise_end is None:
@@ -705,4 +707,4 @@ def from_dict(data: dict[str, Any]) -> tuple[TrainConfig, HParams]:
     that wrote it; those are left out, as they did nothing, so a later default cannot make it unreadable."""
     settings = {**data["train"], **data["hparams"]}
     algo = settings.get("algo", TrainConfig.algo)
-    return resolve({k: v for k, v in settings.items() if not (k in DECLARED_BY and algo not in DECLARED_BY[k])})
+    return resolve({k: v for k, v in settings.items() if not is_foreign(k, algo)})
