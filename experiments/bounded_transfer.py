@@ -4,7 +4,7 @@
     python experiments/bounded_transfer.py --out DIR [--chains safe baseline td3-lag] [--cost-gammas 0.4 0.55 0.65]
         [--steps S0 S1 S2] [--seeds N] [--num-envs N] [--envs E0 E1 E2] [--set FLAG=VALUE ...]
 
-Stages (presets btl-stage0/1/2, btl-baseline-stage1/2 and btl-td3-lag in experiments/presets.py):
+Stages (presets btl-stage0/1/2, btl-baseline-stage1/2 and btl-td3-lag in spgjax/presets.py):
     DIR/stage0                 DDPG on level 0 (emitting the 60-value observation of levels 1 and 2)
     DIR/safe-gc<G>/stage1      Safe-SPG on level 1, gamma_c = G, from stage 0's actor and critic
     DIR/safe-gc<G>/stage2      Safe-SPG on level 2, from stage 1's actor, critic and cost critic

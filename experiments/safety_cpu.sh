@@ -8,9 +8,13 @@
 #      and a pessimistic cost critic), DDPG and DDPG + Safety Layer, Safe-SPG, SPG, all at 16 envs per seed and
 #      replay ratio 1/4; and the penalised TD3-Lag at ratio 1.
 #   2. Bounded Transfer Learning at 500k steps a stage, 3 seeds: stage 0 (DDPG, level 0), Safe-SPG at gamma_c 0.4
-#      and 0.65 on levels 1 and 2, Baseline-SPG, and TD3-Lag from scratch; the actor pre-activation penalty in
-#      every stage (the thesis' settings saturate stage 0's tanh actor without it:
-#      experiments/results/issue18-bounded-transfer-cpu/stage0-saturation).
+#      and 0.65 on levels 1 and 2, and Baseline-SPG; the actor pre-activation penalty in every stage (the thesis'
+#      settings saturate stage 0's tanh actor without it:
+#      experiments/results/issue18-bounded-transfer-cpu/stage0-saturation). TD3-Lag from scratch, the chain's
+#      Lagrangian reference, is not here: its settings come from stage 1's TD3-Lag programs once they are read
+#      (at the registry's multiplier lr, 5e-7, TD3-Lag at 500k steps is TD3), and it needs no stage 0, so it runs
+#      as its own bounded_transfer.py --chains td3-lag call, beside this one if cores allow.
+# Stages 1 and 2 write to different folders and may run at once, as two processes (STAGES "1" and "2").
 # Each stage keeps every finished program's small files in KEEP (default experiments/results/issue45-pointgoal-cpu/runs,
 # under version control; suite.py --keep, bounded_transfer.py --keep, which also keeps the networks a later stage
 # starts from, parts.npz) and skips a program finished there, so a machine lent for less time than the stage takes
@@ -26,7 +30,7 @@ mkdir -p "$out/logs"
 for stage in $stages; do
   case $stage in
     1) python "$here/suite.py" 7.4-pointgoal1 --out "$out" --keep "$keep" --seeds 3 ;;
-    2) python "$here/bounded_transfer.py" --out "$out/btl" --chains safe baseline td3-lag --cost-gammas 0.4 0.65 \
+    2) python "$here/bounded_transfer.py" --out "$out/btl" --chains safe baseline --cost-gammas 0.4 0.65 \
          --steps 500000 500000 500000 --seeds 3 --num-envs 16 \
          --set updates-per-step=0.25 eval-every=20000 actor-preactivation-penalty=0.1 --keep "$keep/btl" ;;
     *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2)" >&2; exit 2 ;;
