@@ -40,8 +40,10 @@ def test_lock_is_exclusive_and_a_dead_holders_lock_is_taken_over(tmp_path):
 
 def test_a_second_process_on_a_training_folder_gets_one_line_and_the_first_is_unharmed(tmp_path):
     out = tmp_path / "run"
-    # --buffer-size 400 as in test_robust: the chunk program of the 400-step runs, from the compilation cache.
-    args = TINY + ["--algo", "td3", "--steps", "20000", "--buffer-size", "400", "--checkpoint-every", "0",
+    # --buffer-size 400 as in test_robust: the chunk program of the 400-step runs, from the compilation cache. The
+    # run is far longer than the test lasts, so that it is still training when the signal comes: at 20,000 steps
+    # it finished, on a loaded machine, while the second process was still starting.
+    args = TINY + ["--algo", "td3", "--steps", "10000000", "--buffer-size", "400", "--checkpoint-every", "0",
                    "--out", str(out)]
     proc = _start(args)
     _wait_for(lambda: (out / "metrics.csv").exists() and len(_table(out / "metrics.csv")) >= 1, proc)
