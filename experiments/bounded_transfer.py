@@ -10,7 +10,9 @@ Stages (presets btl-stage0/1/2, btl-baseline-stage1/2 and btl-td3-lag in spgjax/
     DIR/safe-gc<G>/stage2      Safe-SPG on level 2, from stage 1's actor, critic and cost critic
     DIR/baseline/stage1, 2     Baseline-SPG: SPG on levels 1 and 2 (no cost critic, no cost test)
     DIR/td3-lag/stage1, 2      TD3-Lag on levels 1 and 2, each from scratch (the field's Lagrangian reference at
-                               the same step counts; it transfers nothing, so it needs no stage 0)
+                               the same step counts; it transfers nothing, so it needs no stage 0);
+                               ``--td3-lag-levels 2`` runs level 2 alone, where a level-1 run with the same
+                               settings exists already (a PointGoal1 comparison's program of the same length)
 Every transfer chain starts from the one stage 0. Each stage is a plain run.py run: a finished one (summary.json and its
 final checkpoint) is skipped, one with a checkpoint is resumed (``--resume``), one stopped before its first
 checkpoint is started again, so the same command continues a chain after a kill at any stage. ``--set`` passes
@@ -115,7 +117,8 @@ def stages(args) -> list[tuple[str, list[str]]]:
     plan = [(stage0, argv("btl-stage0", 0))] if set(args.chains) - {"td3-lag"} else []
     for chain in args.chains:
         if chain == "td3-lag":
-            plan += [(os.path.join(args.out, chain, f"stage{stage}"), argv("btl-td3-lag", stage)) for stage in (1, 2)]
+            plan += [(os.path.join(args.out, chain, f"stage{stage}"), argv("btl-td3-lag", stage))
+                     for stage in sorted(set(args.td3_lag_levels))]
             continue
         for gamma_c in (args.cost_gammas if chain == "safe" else [None]):
             name = f"safe-gc{gamma_c:g}" if chain == "safe" else "baseline"
@@ -137,6 +140,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="gamma_c of Safe-SPG's chains, one chain each (thesis 7.4.2: 0.4, 0.55, 0.65)")
     parser.add_argument("--steps", nargs=3, type=int, default=[500_000, 500_000, 500_000], metavar=("S0", "S1", "S2"))
     parser.add_argument("--envs", nargs=3, default=["pointgoal0", "pointgoal1", "pointgoal2"], metavar=("E0", "E1", "E2"))
+    parser.add_argument("--td3-lag-levels", nargs="+", type=int, choices=(1, 2), default=[1, 2], metavar="LEVEL",
+                        help="the levels TD3-Lag's chain runs on, each from scratch (default 1 2); 2 alone where a "
+                             "level-1 run of the same settings exists already")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--num-envs", type=int, default=None)
     parser.add_argument("--set", nargs="*", default=[], metavar="FLAG=VALUE")

@@ -192,6 +192,10 @@ def test_chain_plan_wires_each_stage_to_its_source(tmp_path):
     assert [flag(full[f"td3-lag/stage{s}"], "--env") for s in (1, 2)] == ["pointgoal1", "pointgoal2"]
     assert all(flag(full[f"td3-lag/stage{s}"], "--init-from") is None for s in (1, 2))
     assert list(plan("--chains", "td3-lag")) == ["td3-lag/stage1", "td3-lag/stage2"]
+    level2 = plan("--chains", "td3-lag", "--td3-lag-levels", "2")
+    assert list(level2) == ["td3-lag/stage2"] and flag(level2["td3-lag/stage2"], "--env") == "pointgoal2"
+    assert list(plan("--chains", "baseline", "td3-lag", "--td3-lag-levels", "2"))[-2:] == ["baseline/stage2",
+                                                                                          "td3-lag/stage2"]
     # --set and --stage-set pairs reach the stages whose algorithm has them: SPG's M skips DDPG and TD3-Lag, a
     # shared setting goes everywhere (run.py refuses another algorithm's setting).
     pairs = plan("--set", "spg-samples=4", "eval-every=200", "--stage-set", "1:no-search-unroll")
