@@ -8,9 +8,12 @@
 #      and a pessimistic cost critic), DDPG and DDPG + Safety Layer, Safe-SPG, SPG, all at 16 envs per seed and
 #      replay ratio 1/4; and the penalised TD3-Lag at ratio 1.
 #   2. Bounded Transfer Learning at 500k steps a stage, 3 seeds: stage 0 (DDPG, level 0), Safe-SPG at gamma_c 0.4
-#      and 0.65 on levels 1 and 2, and Baseline-SPG; the actor pre-activation penalty in every stage (the thesis'
-#      settings saturate stage 0's tanh actor without it:
-#      experiments/results/issue18-bounded-transfer-cpu/stage0-saturation). TD3-Lag from scratch, the chain's
+#      and 0.65 on levels 1 and 2, and Baseline-SPG. Stage 0 runs at actor lr 1e-4, the stage-1 comparison's DDPG
+#      settings that learned PointGoal1 on every seed, not the thesis' 1e-2: at 1e-2 its tanh actor saturates
+#      (experiments/results/issue18-bounded-transfer-cpu/stage0-saturation), and at 1e-2 with the actor
+#      pre-activation penalty 0.1 two of three seeds did not learn level 0 in 500k steps (final returns -28.1 and
+#      -14.5; experiments/results/issue45-pointgoal-cpu/runs/btl-stage0-lr1e-2). Stages 1 and 2 keep the
+#      penalty, which their Safe-SPG and SPG actors need at the thesis' lrs. TD3-Lag from scratch, the chain's
 #      Lagrangian reference, is not here: its settings come from stage 1's TD3-Lag programs once they are read
 #      (at the registry's multiplier lr, 5e-7, TD3-Lag at 500k steps is TD3), and it needs no stage 0, so it runs
 #      as its own bounded_transfer.py --chains td3-lag call, beside this one if cores allow.
@@ -32,7 +35,8 @@ for stage in $stages; do
     1) python "$here/suite.py" 7.4-pointgoal1 --out "$out" --keep "$keep" --seeds 3 ;;
     2) python "$here/bounded_transfer.py" --out "$out/btl" --chains safe baseline --cost-gammas 0.4 0.65 \
          --steps 500000 500000 500000 --seeds 3 --num-envs 16 \
-         --set updates-per-step=0.25 eval-every=20000 actor-preactivation-penalty=0.1 --keep "$keep/btl" ;;
+         --set updates-per-step=0.25 eval-every=20000 --stage-set 0:actor-lr=1e-4 \
+         1:actor-preactivation-penalty=0.1 2:actor-preactivation-penalty=0.1 --keep "$keep/btl" ;;
     *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2)" >&2; exit 2 ;;
   esac >> "$out/logs/stage$stage.log" 2>&1 || { echo "safety_cpu.sh: stage $stage stopped (exit $?); run again to go on" >&2; exit 1; }
 done
