@@ -20,7 +20,7 @@
 # Stages 1 and 2 write to different folders and may run at once, as two processes (STAGES "1" and "2").
 # Each stage keeps every finished program's small files in KEEP (default experiments/results/issue45-pointgoal-cpu/runs,
 # under version control; suite.py --keep, bounded_transfer.py --keep, which also keeps the networks a later stage
-# starts from, parts.npz) and skips a program finished there, so a machine lent for less time than the stage takes
+# starts from, parts.npz, ignored by git) and skips a program finished there, so a machine lent for less time than the stage takes
 # goes on where the last one's kept files end, program by program.
 # Usage: bash experiments/safety_cpu.sh [OUT] [STAGES]    (OUT default results/issue45; STAGES default "1 2")
 # Logs: OUT/logs/stage<N>.log. Reports: python experiments/report.py OUT/7.4-pointgoal1;
