@@ -154,12 +154,12 @@ _COST_CRITIC_FIELDS = (
           "Cost critic: how many networks, each fitted on y_c with Q^c' the largest of their targets' values at "
           "(s', mu'(s')); the agents read the first. 1 is OmniSafe's. 2 is the mirror of TD3's clipped double Q: an "
           "actor that minimises Q^c moves to the actions it underrates, and the largest of two estimates counters "
-          "that (TD3-Lag's mean Q^c on PointGoal1 fell to about 0 against episodes costing about 100).",
+          "that.",
           traced=False, low=1),
     Field("cost_critic_floor", False,
           "Cost critic: bootstrap from max(Q^c'(s', mu'(s')), 0) (not OmniSafe's, nor the thesis'). Costs are at "
           "least 0, so a negative Q^c' is the critic's own error, and a bootstrap from it spreads it; an actor that "
-          "minimises Q^c seeks such errors out (TD3-Lag's mean Q^c reached -8.8 on PointGoal1). For cost signals "
+          "minimises Q^c seeks such errors out. For cost signals "
           "that are at least 0, as PointGoal's are.", traced=False),
 )
 # Safe-SPG's own settings: the search's cost test, its margins and the actor's objective.
