@@ -189,7 +189,7 @@ def main(argv=None) -> int:
             if not finished(source) and kept_source(source):
                 stage_argv = stage_argv[:at] + [kept_source(source)] + stage_argv[at + 1:]
         status = run_stage(folder, stage_argv, log)
-        if status:
+        if status and not finished(folder):
             log(f"{folder} ended with exit status {status}; the same command continues the chain")
             return status
         if kept:
@@ -200,6 +200,9 @@ def main(argv=None) -> int:
                 copied += 1
                 log(f"{folder}: its networks kept in {parts} ({size / 2**20:.1f} MiB)")
             log(f"{folder}: {copied} small files kept in {kept}")
+        if status:  # a signal during its last chunk: the stage finished (and is kept), and the chain stops there
+            log(f"stopped after {folder} (exit status {status}); the same command continues the chain")
+            return status
     log(f"every stage in {args.out} finished")
     return 0
 

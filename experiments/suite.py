@@ -346,7 +346,7 @@ def main(argv=None) -> int:
     plan = programs(args)
     if args.dry_run:
         return dry_run(plan)
-    from bounded_transfer import run_stage
+    from bounded_transfer import finished, run_stage
 
     extra = ["--quiet"] if args.quiet else []
     def kept_folder(folder: str) -> str | None:
@@ -361,12 +361,15 @@ def main(argv=None) -> int:
             + "\n".join(status_lines(plan, folder, args.keep, args.out)))
         t0 = time.perf_counter()
         status = run_stage(folder, program_argv + extra, log)
-        if status:
+        if status and not finished(folder):
             log(f"{label} ended with exit status {status}; the same command continues the suite")
             return status
         log(f"{label}: finished in {time.perf_counter() - t0:,.0f} s")
         if kept:
             log(f"{label}: {keep_small_files(folder, kept)} small files kept in {kept}")
+        if status:  # a signal during its last chunk: the program finished, and the suite stops there
+            log(f"stopped after {label} (exit status {status}); the same command continues the suite")
+            return status
     log(f"every program of {args.section} in {os.path.join(args.out, args.section)} finished\n"
         + "\n".join(status_lines(plan, None, args.keep, args.out)))
     return 0

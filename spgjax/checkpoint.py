@@ -20,6 +20,7 @@ def _orbax():
     # orbax logs every save through absl at INFO level; keep the user's terminal for the progress line.
     logging.getLogger("absl").setLevel(logging.WARNING)
     _drop_closed_loop_callbacks()
+    _drop_disk_full_thread_logs()
     import orbax.checkpoint as ocp
 
     return ocp
@@ -45,6 +46,25 @@ def _drop_closed_loop_callbacks() -> None:
 
     hook._spgjax_drops_closed_loops = True
     sys.unraisablehook = hook
+
+
+class _DiskFullThreadLog(logging.Filter):
+    """Drops the records of orbax's writer threads that report a full disk (a traceback each, hundreds of lines)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (record.levelno >= logging.ERROR and "No space left on device" in record.getMessage())
+
+
+def _drop_disk_full_thread_logs() -> None:
+    """Keep orbax's writer threads' full-disk tracebacks out of the user's terminal, whenever they come.
+
+    A save that meets a full disk raises the failure in the caller, which reports it in one line. The save's
+    writer threads each log it too, and one may do so after the save has raised and absl's level has been put
+    back (the threads finish on their own), so quieting absl around the save alone is a race; this filter is not.
+    """
+    absl = logging.getLogger("absl")
+    if not any(isinstance(f, _DiskFullThreadLog) for f in absl.filters):
+        absl.addFilter(_DiskFullThreadLog())
 
 
 @contextlib.contextmanager

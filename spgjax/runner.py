@@ -26,6 +26,7 @@ saves checkpoints between calls. What it guarantees:
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import threading
 import time
@@ -57,6 +58,9 @@ def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] |
     stop = StopRequest()
     if threading.current_thread() is threading.main_thread():
         stop.install()
+    if stop.requested:  # a signal that reached the run before this one after it had ended (a suite's program)
+        sys.stderr.write(f"run.py: {signal.Signals(stop.signum).name} arrived between runs: this one did not start\n")
+        return stop.exit_code
     try:
         plan = prepare(argv, presets or {})
     except ConfigError as err:
@@ -296,6 +300,12 @@ def _train_and_log(config, hparams, out, resuming, quiet, devices, stop, notes, 
         timing = dict(compile_s=compile_s, train_s=time.perf_counter() - t_start, **device_fields(num_devices))
         log(write_summaries(cells, trainer.env.has_cost, result._asdict(), timing))
         draw()
+        if stop.requested:
+            # The signal came during the last chunk: the run finished and its folder is complete, but the process
+            # was asked to stop, so an in-process caller (a suite, the transfer chain) must not go on to its next.
+            sys.stderr.write(f"run.py: {signal.Signals(stop.signum).name}: the run had reached its last step; it "
+                             "finished, and its folder is complete\n")
+            return stop.exit_code
         return 0
     checkpointer.close()
     if status == EXIT_DIVERGED:

@@ -237,6 +237,25 @@ def test_only_closed_loop_callbacks_are_dropped_from_the_unraisable_hook(tmp_pat
     assert seen == ["something else", "Event loop is closed"]
 
 
+def test_a_writer_threads_full_disk_log_is_dropped_whenever_it_comes(tmp_path, caplog):
+    """orbax's writer threads log a failed save's full disk themselves, and one may do so after the save raised
+    (the caller has printed its one line by then): a Checkpointer drops those records at any time, and only those."""
+    import logging
+    import threading
+
+    from spgjax.checkpoint import Checkpointer
+
+    Checkpointer(str(tmp_path / "a")).close()
+    Checkpointer(str(tmp_path / "b")).close()  # installed once, not stacked
+    absl = logging.getLogger("absl")
+    thread = threading.Thread(target=lambda: absl.error("raised an exception: RESOURCE_EXHAUSTED: Failed to write 199 "
+                                                        "bytes to file 17: No space left on device"))
+    thread.start()
+    thread.join()
+    absl.error("another failure")
+    assert [r.getMessage() for r in caplog.records if r.name == "absl"] == ["another failure"]
+
+
 def test_figures_read_by_people_have_five_significant_digits():
     from spgjax.run.summary import csv_value, figure
 

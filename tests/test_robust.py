@@ -58,6 +58,43 @@ def test_signal_during_training_saves_a_checkpoint(tmp_path, signum, code):
     assert max(int(r["step"]) for r in _table(out / "metrics.csv")) == steps[0]
 
 
+def test_a_signal_in_the_last_chunk_finishes_the_run_and_stops_the_process(tmp_path, monkeypatch, capfd):
+    """In one process (suite.py, bounded_transfer.py), SIGTERM during a run's last chunk: the run finishes, with
+    its folder complete, and returns the signal's status, not 0, so its caller does not go on to the next run; the
+    next run started in the process anyway does not start. In process and deterministic: the signal is sent the
+    moment the only chunk starts."""
+    from spgjax import runner
+    from spgjax.run.signals import StopRequest
+
+    class SignalledAtTraining(StopRequest):
+        @property
+        def training(self):
+            return getattr(self, "_training", False)
+
+        @training.setter
+        def training(self, value):
+            self._training = value
+            if value:
+                os.kill(os.getpid(), signal.SIGTERM)
+
+    handlers = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
+    monkeypatch.setattr(runner, "StopRequest", SignalledAtTraining)
+    try:
+        one = tmp_path / "one"
+        status = runner.main(TINY + ["--algo", "td3", "--steps", "200", "--out", str(one)])
+        assert status == 143
+        assert (one / "summary.json").exists() and [int(r["step"]) for r in _table(one / "metrics.csv")] == [200]
+        monkeypatch.setattr(runner, "StopRequest", StopRequest)
+        two = tmp_path / "two"
+        assert runner.main(TINY + ["--algo", "td3", "--steps", "200", "--out", str(two)]) == 143
+        assert not two.exists()
+    finally:
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+    err = capfd.readouterr().err
+    assert "the run had reached its last step; it finished" in err and "arrived between runs" in err, err
+
+
 def test_divergence_stops_with_one_line_and_a_good_checkpoint(tmp_path):
     out = tmp_path / "run"
     # Updates start at step 201, so the checkpoint at 200 holds no update at the absurd learning rate; the

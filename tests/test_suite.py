@@ -84,6 +84,45 @@ def test_two_program_suite_runs_resumes_and_skips(tmp_path):
     assert not (tmp_path / "7.3.2").exists()
 
 
+def test_a_signal_in_a_programs_last_chunk_keeps_it_and_stops_the_suite(tmp_path, monkeypatch, capfd):
+    """SIGTERM during the first program's last chunk: that program finishes and is kept, and the suite stops there
+    with the signal's status instead of starting the second (in process; the signal is sent as the only chunk
+    starts, as in test_robust)."""
+    import signal
+
+    sys.path.insert(0, os.path.join(ROOT, "experiments"))
+    import suite
+    from spgjax import runner
+    from spgjax.run.signals import StopRequest
+
+    class SignalledAtTraining(StopRequest):
+        @property
+        def training(self):
+            return getattr(self, "_training", False)
+
+        @training.setter
+        def training(self, value):
+            self._training = value
+            if value:
+                os.kill(os.getpid(), signal.SIGTERM)
+
+    handlers = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
+    monkeypatch.setattr(runner, "StopRequest", SignalledAtTraining)
+    kept = tmp_path / "kept"
+    try:
+        status = suite.main(["7.3.2", "--out", str(tmp_path), "--envs", "inverted_pendulum", "--steps", "200",
+                             "--seeds", "1", "--quiet", "--keep", str(kept), "--set", *TINY_SET])
+    finally:
+        for signum, handler in handlers.items():
+            signal.signal(signum, handler)
+    err = capfd.readouterr().err
+    assert status == 143, err
+    first, second = (tmp_path / "7.3.2" / "inverted_pendulum" / name for name in ("spg-td3", "spgr-td3"))
+    assert (first / "gamma-0.99" / "summary.json").exists() and not second.exists()
+    assert (kept / "7.3.2" / "inverted_pendulum" / "spg-td3" / "gamma-0.99" / "summary.json").exists()
+    assert "stopped after inverted_pendulum/spg-td3 (exit status 143)" in err, err
+
+
 def test_unknown_section_and_bad_steps_exit_2(tmp_path):
     for args in (["7.9"], ["7.2", "--steps", "0"]):
         result = subprocess.run(SUITE + args + ["--out", str(tmp_path / "s")], cwd=ROOT, env=child_env(),

@@ -38,9 +38,15 @@ class StopRequest:
         os._exit(code)
 
     def install(self) -> None:
+        """Handle Ctrl-C and SIGTERM from now on. Where a run before this one in the same process (a suite's
+        earlier program) installed its own and a signal reached it after that run had ended, the request is this
+        one's: it was meant for the process, and the caller (``runner.main``) stops before starting anything."""
         # Its own copy of stderr: while brax and MuJoCo load, fd 2 points at /dev/null (_quiet.silenced).
         self._stderr = os.dup(2)
         for signum in SIGNAL_EXIT:
+            earlier = getattr(signal.getsignal(signum), "__self__", None)
+            if isinstance(earlier, StopRequest) and earlier.signum is not None and self.signum is None:
+                self.signum = earlier.signum
             signal.signal(signum, self._handle)
 
     def _say(self, text: str) -> None:
