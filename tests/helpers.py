@@ -190,3 +190,24 @@ def returns_per_chunk(config, hparams, seed: int = 0) -> list[float]:
         state, metrics = chunk(state)
         returns.append(float(metrics.test_return))
     return returns
+
+
+def signalled_at_training():
+    """A StopRequest that sends this process SIGTERM the moment training starts (its first chunk): a signal in a
+    one-chunk run's last chunk, deterministically. For runner.main in the test's own process."""
+    import signal
+
+    from spgjax.run.signals import StopRequest
+
+    class SignalledAtTraining(StopRequest):
+        @property
+        def training(self):
+            return getattr(self, "_training", False)
+
+        @training.setter
+        def training(self, value):
+            self._training = value
+            if value:
+                os.kill(os.getpid(), signal.SIGTERM)
+
+    return SignalledAtTraining

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from helpers import child_env
+from helpers import child_env, signalled_at_training
 from test_cli import ROOT, RUN, TINY, _table, run
 
 
@@ -66,19 +66,8 @@ def test_a_signal_in_the_last_chunk_finishes_the_run_and_stops_the_process(tmp_p
     from spgjax import runner
     from spgjax.run.signals import StopRequest
 
-    class SignalledAtTraining(StopRequest):
-        @property
-        def training(self):
-            return getattr(self, "_training", False)
-
-        @training.setter
-        def training(self, value):
-            self._training = value
-            if value:
-                os.kill(os.getpid(), signal.SIGTERM)
-
     handlers = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
-    monkeypatch.setattr(runner, "StopRequest", SignalledAtTraining)
+    monkeypatch.setattr(runner, "StopRequest", signalled_at_training())
     try:
         one = tmp_path / "one"
         status = runner.main(TINY + ["--algo", "td3", "--steps", "200", "--out", str(one)])

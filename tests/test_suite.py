@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from helpers import child_env
+from helpers import child_env, signalled_at_training
 from test_cli import ROOT, _table
 from test_transfer import _kill_when
 
@@ -93,21 +93,9 @@ def test_a_signal_in_a_programs_last_chunk_keeps_it_and_stops_the_suite(tmp_path
     sys.path.insert(0, os.path.join(ROOT, "experiments"))
     import suite
     from spgjax import runner
-    from spgjax.run.signals import StopRequest
-
-    class SignalledAtTraining(StopRequest):
-        @property
-        def training(self):
-            return getattr(self, "_training", False)
-
-        @training.setter
-        def training(self, value):
-            self._training = value
-            if value:
-                os.kill(os.getpid(), signal.SIGTERM)
 
     handlers = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
-    monkeypatch.setattr(runner, "StopRequest", SignalledAtTraining)
+    monkeypatch.setattr(runner, "StopRequest", signalled_at_training())
     kept = tmp_path / "kept"
     try:
         status = suite.main(["7.3.2", "--out", str(tmp_path), "--envs", "inverted_pendulum", "--steps", "200",
