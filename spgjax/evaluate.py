@@ -73,6 +73,9 @@ def build_parser() -> Parser:
     parser.add_argument("--reward-terms", action="store_true",
                         help="also split each seed's mean return into the env's reward terms (Brax envs), with the "
                              "actions' mean |a| and fraction at the bound")
+    parser.add_argument("--without-safety-layer", action="store_true",
+                        help="for a run trained under a Safety Layer: evaluate its actor alone, with no correction "
+                             "(what the layer changes at deployment)")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")
     parser.add_argument("--quiet", action="store_true", help="print only the table")
     return parser
@@ -144,7 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from spgjax.policy import final_eval_keys, rebuild
 
     try:
-        rebuilt = rebuild(file, args.env)
+        rebuilt = rebuild(file, args.env, without_safety_layer=args.without_safety_layer)
     except PolicyError as err:
         fail(str(err))
     config = rebuilt.config
@@ -164,7 +167,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         keys = keys[index]
         episodes_from = "the run's final-evaluation keys"
     log = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-    log(f"{PROG}: {config.algo} trained on {file.config.env} for {file.step} steps, seeds {seeds}; {episodes} "
+    layer = (", its Safety Layer left out" if args.without_safety_layer else
+             ", behind its Safety Layer" if config.safety_layer else "")
+    log(f"{PROG}: {config.algo}{layer} trained on {file.config.env} for {file.step} steps, seeds {seeds}; {episodes} "
         f"episode(s) of {config.episode_length} steps on {config.env} per seed ({episodes_from}), jax "
         f"{jax.__version__} on {jax.devices()[0].device_kind}")
     from spgjax.compiling import first_compile_seconds
@@ -200,7 +205,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _print_terms(rows)
     report = {"run": file.path, "algo": config.algo, "trained_on": file.config.env, "env": config.env,
               "step": file.step, "episodes": episodes, "episode_length": config.episode_length,
-              "eval_seed": args.eval_seed, "device": jax.devices()[0].device_kind, "jax": jax.__version__,
+              "eval_seed": args.eval_seed, "safety_layer": bool(config.safety_layer), "device": jax.devices()[0].device_kind, "jax": jax.__version__,
               "per_seed": rows}
     if args.video is not None or args.html is not None:
         compiling("episode 0's replay")

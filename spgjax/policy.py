@@ -167,9 +167,10 @@ class Rebuilt(NamedTuple):
     trainer: Any
 
 
-def rebuild(file: PolicyFile, env: str | None = None) -> Rebuilt:
+def rebuild(file: PolicyFile, env: str | None = None, without_safety_layer: bool = False) -> Rebuilt:
     """The policy of ``file`` on its run's env, or on ``env`` (another env with the same observation and action
-    sizes, e.g. pointgoal2 for a pointgoal1 policy)."""
+    sizes, e.g. pointgoal2 for a pointgoal1 policy). ``without_safety_layer``: a run trained under a Safety Layer
+    as its bare actor, mu(s) with no correction (what the layer changes at deployment)."""
     import jax
     import jax.numpy as jnp
 
@@ -177,6 +178,13 @@ def rebuild(file: PolicyFile, env: str | None = None) -> Rebuilt:
     from spgjax.trees import get_path, set_path
 
     config, hparams = file.config, file.hparams
+    # The saved fields of a layered run are the wrapped agent's under "agent." (agents.safety_layer).
+    prefix = ""
+    if without_safety_layer:
+        if not config.safety_layer:
+            raise PolicyError(f"{file.path!r} was not trained under a Safety Layer; there is none to leave out")
+        config = dataclasses.replace(config, safety_layer=False)
+        prefix = "agent."
     if env is not None and env != config.env:
         if env not in ENVS and not is_gymnasium_env(env):
             raise PolicyError(f"unknown env {env!r}; valid: {', '.join(ENVS)}, or gym:<id>")
@@ -208,14 +216,14 @@ def rebuild(file: PolicyFile, env: str | None = None) -> Rebuilt:
         return jnp.zeros(shape, leaf.dtype)
 
     state = jax.tree.map(zeros, template)
-    absent = [field for field in trainer.policy_fields if field not in file.meta["fields"]]
+    absent = [field for field in trainer.policy_fields if prefix + field not in file.meta["fields"]]
     if absent:  # zeros in a field the policy reads would be a wrong policy, not an error
         raise PolicyError(f"{file.path!r} lacks {absent[0]}, which this spgjax's {config.algo} policy reads (a file "
                           "of another spgjax version?); delete it and write it again from the run's latest checkpoint with "
                           "python experiments/evaluate.py --export RUN_DIR")
     for field in trainer.policy_fields:
         like = get_path(template, field)
-        names = _flat(like, field)
+        names = {prefix + name: leaf for name, leaf in _flat(like, field).items()}
         missing = [name for name in names if name not in file.arrays]
         if missing:
             raise PolicyError(f"{file.path!r} lacks {missing[0]}, which {config.algo}'s policy reads (a file of "

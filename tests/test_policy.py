@@ -79,6 +79,16 @@ def test_export_then_load_gives_the_training_policy(algo, env, safety_layer, tmp
         # One observation is a batch of one (a batch of 5 may round a matmul's last bit otherwise).
         np.testing.assert_array_equal(np.asarray(policy(obs[0])), np.asarray(policy_fn(agent, obs[:1])[0]))
         assert policy.algo == algo and policy.step == 1000 and env_loaded.observation_size == trainer.env.obs_size
+    if safety_layer:  # the same file, its layer left out: the wrapped agent's own actor, no correction
+        bare = rebuild(file, without_safety_layer=True)
+        assert not bare.config.safety_layer
+        for index, seed in enumerate([0, 1]):
+            inner = jax.tree.map(lambda x: x[index], agents.agent)
+            np.testing.assert_array_equal(np.asarray(Policy(bare, file, seed)(obs)),
+                                          np.asarray(jax.jit(bare.trainer.policy)(inner, obs)))
+    else:
+        with pytest.raises(PolicyError, match="not trained under a Safety Layer"):
+            rebuild(file, without_safety_layer=True)
     # A file holds the policy only: nothing of the critics, the optimisers or a replay buffer.
     names = file.arrays
     assert names and not any("critic" in n or "opt_state" in n or "value_params" in n for n in names), sorted(names)
@@ -152,6 +162,7 @@ def test_older_run_without_policy_is_exported_from_its_checkpoint(run_dir, tmp_p
     (["--run", "{tmp}"], "not an spgjax run folder"),
     (["--export", "{run}"], "already has"),
     (["--run", "{run}", "--reward-terms"], "no reward terms"),
+    (["--run", "{run}", "--without-safety-layer"], "not trained under a Safety Layer"),
 ])
 def test_bad_input_is_one_line_and_exit_2(run_dir, tmp_path, args, needle):
     before = {p: os.path.getmtime(os.path.join(run_dir, p)) for p in os.listdir(run_dir)}
