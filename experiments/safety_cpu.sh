@@ -13,20 +13,24 @@
 #      (experiments/results/issue18-bounded-transfer-cpu/stage0-saturation), and at 1e-2 with the actor
 #      pre-activation penalty 0.1 two of three seeds did not learn level 0 in 500k steps (final returns -28.1 and
 #      -14.5; experiments/results/issue45-pointgoal-cpu/runs/btl-stage0-lr1e-2). Stages 1 and 2 keep the
-#      penalty, which their Safe-SPG and SPG actors need at the thesis' lrs. TD3-Lag from scratch, the chain's
-#      Lagrangian reference, is not here: its settings come from stage 1's TD3-Lag programs once they are read
-#      (at the registry's multiplier lr, 5e-7, TD3-Lag at 500k steps is TD3), and it needs no stage 0, so it runs
-#      as its own bounded_transfer.py --chains td3-lag call, beside this one if cores allow.
-# Stages 1 and 2 write to different folders and may run at once, as two processes (STAGES "1" and "2").
+#      penalty, which their Safe-SPG and SPG actors need at the thesis' lrs.
+#   3. TD3-Lag from scratch on level 2, the transfer chain's Lagrangian reference, at the registry's settings
+#      (OmniSafe's multiplier lr 5e-7, no actor penalty) and stage 1's 16 envs per seed and ratio 1/4. Its level-1
+#      run at these settings is stage 1's td3-lag program (the lr 5e-7 cell), so the chain runs level 2 alone
+#      (--td3-lag-levels 2). Not the travelling lr 4.8e-5: there stage 1's three TD3-Lag programs (unpenalised,
+#      with the actor penalty, and with it and a pessimistic cost critic) all gave up the goal (final returns
+#      about 0) without bringing the training cost under the limit, while at 5e-7 every seed learnt PointGoal1, at
+#      TD3's cost (lambda 0.012-0.014 at 500k). It needs no stage 0.
+# The stages write to different folders and may run at once, as processes of their own (STAGES "1", "2", "3").
 # Each stage keeps every finished program's small files in KEEP (default experiments/results/issue45-pointgoal-cpu/runs,
 # under version control; suite.py --keep, bounded_transfer.py --keep, which also keeps the networks a later stage
 # starts from, parts.npz, ignored by git) and skips a program finished there, so a machine lent for less time than the stage takes
 # goes on where the last one's kept files end, program by program.
-# Usage: bash experiments/safety_cpu.sh [OUT] [STAGES]    (OUT default results/issue45; STAGES default "1 2")
+# Usage: bash experiments/safety_cpu.sh [OUT] [STAGES]    (OUT default results/issue45; STAGES default "1 2 3")
 # Logs: OUT/logs/stage<N>.log. Reports: python experiments/report.py OUT/7.4-pointgoal1;
 # python experiments/bounded_transfer_report.py OUT/btl.
 set -u
-out=${1:-results/issue45}; stages=${2:-1 2}
+out=${1:-results/issue45}; stages=${2:-1 2 3}
 here=$(dirname "$0")
 keep=${KEEP:-$here/results/issue45-pointgoal-cpu/runs}
 mkdir -p "$out/logs"
@@ -37,6 +41,9 @@ for stage in $stages; do
          --steps 500000 500000 500000 --seeds 3 --num-envs 16 \
          --set updates-per-step=0.25 eval-every=20000 --stage-set 0:actor-lr=1e-4 \
          1:actor-preactivation-penalty=0.1 2:actor-preactivation-penalty=0.1 --keep "$keep/btl" ;;
-    *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2)" >&2; exit 2 ;;
+    3) python "$here/bounded_transfer.py" --out "$out/btl" --chains td3-lag --td3-lag-levels 2 \
+         --steps 500000 500000 500000 --seeds 3 --num-envs 16 \
+         --set updates-per-step=0.25 eval-every=20000 --keep "$keep/btl" ;;
+    *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3)" >&2; exit 2 ;;
   esac >> "$out/logs/stage$stage.log" 2>&1 || { echo "safety_cpu.sh: stage $stage stopped (exit $?); run again to go on" >&2; exit 1; }
 done
