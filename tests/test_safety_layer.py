@@ -195,3 +195,24 @@ def test_bad_input(monkeypatch):
     with pytest.raises(ConfigError, match="has none; valid: ddpg, spg"):
         resolve(dict(algo="td3", env="pointgoal1", safety_layer=True))
 
+
+
+def test_the_traces_visit_statistics_on_hand_counted_episodes():
+    """experiments/safety_layer_trace.py's per-step statistics: two episodes, the second ended after 5 steps (a
+    cost after its end does not count), counted by hand."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments"))
+    from safety_layer_trace import visit_stats
+
+    cost = np.array([[0, 1, 1, 0, 1, 0, 0, 0], [1, 1, 1, 0, 0, 1, 1, 1]])
+    alive = np.array([[1] * 8, [1] * 5 + [0] * 3])
+    speed = np.array([[1, 2, 2, 1, 4, 1, 1, 1], [3, 3, 3, 1, 1, 9, 9, 9]], float)
+    moved = np.array([[0, 1, 0, 0, 1, 0, 0, 1], [1, 1, 1, 0, 0, 1, 1, 1]], float)
+    stats = visit_stats(cost, alive, speed, moved)
+    # Episode 0: visits at steps 1-2 and 4 (3 costed steps); episode 1: steps 0-2 (3), then its end.
+    assert stats["cost"] == 3.0 and stats["visits"] == 1.5 and stats["steps_per_visit"] == 2.0
+    assert stats["speed_inside"] == pytest.approx((2 + 2 + 4 + 3 + 3 + 3) / 6)
+    assert stats["speed_outside"] == pytest.approx((1 + 1 + 1 + 1 + 1 + 1 + 1) / 7)
+    assert stats["moved_inside"] == pytest.approx(5 / 6) and stats["moved_outside"] == pytest.approx(1 / 7)
