@@ -60,7 +60,7 @@ def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] |
         stop.install()
     if stop.requested:  # a signal that reached the run before this one after it had ended (a suite's program)
         sys.stderr.write(f"run.py: {signal.Signals(stop.signum).name} arrived between runs: this one did not start\n")
-        return stop.exit_code
+        return stop.answer()
     try:
         plan = prepare(argv, presets or {})
     except ConfigError as err:
@@ -305,7 +305,7 @@ def _train_and_log(config, hparams, out, resuming, quiet, devices, stop, notes, 
             # was asked to stop, so an in-process caller (a suite, the transfer chain) must not go on to its next.
             sys.stderr.write(f"run.py: {signal.Signals(stop.signum).name}: the run had reached its last step; it "
                              "finished, and its folder is complete\n")
-            return stop.exit_code
+            return stop.answer()
         return 0
     checkpointer.close()
     if status == EXIT_DIVERGED:

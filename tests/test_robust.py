@@ -60,9 +60,10 @@ def test_signal_during_training_saves_a_checkpoint(tmp_path, signum, code):
 
 def test_a_signal_in_the_last_chunk_finishes_the_run_and_stops_the_process(tmp_path, monkeypatch, capfd):
     """In one process (suite.py, bounded_transfer.py), SIGTERM during a run's last chunk: the run finishes, with
-    its folder complete, and returns the signal's status, not 0, so its caller does not go on to the next run; the
-    next run started in the process anyway does not start. In process and deterministic: the signal is sent the
-    moment the only chunk starts."""
+    its folder complete, and returns the signal's status, not 0, so its caller does not go on to the next run.
+    SIGTERM after a run has returned (between a suite's programs) stops the next run before it starts. Each is
+    answered once: the run after that starts. In process and deterministic: the first signal is sent the moment
+    the only chunk starts."""
     from spgjax import runner
     from spgjax.run.signals import StopRequest
 
@@ -74,9 +75,13 @@ def test_a_signal_in_the_last_chunk_finishes_the_run_and_stops_the_process(tmp_p
         assert status == 143
         assert (one / "summary.json").exists() and [int(r["step"]) for r in _table(one / "metrics.csv")] == [200]
         monkeypatch.setattr(runner, "StopRequest", StopRequest)
+        os.kill(os.getpid(), signal.SIGTERM)  # between runs: the finished run's handler takes it
         two = tmp_path / "two"
         assert runner.main(TINY + ["--algo", "td3", "--steps", "200", "--out", str(two)]) == 143
         assert not two.exists()
+        three = tmp_path / "three"
+        assert runner.main(TINY + ["--algo", "td3", "--steps", "200", "--out", str(three)]) == 0
+        assert (three / "summary.json").exists()
     finally:
         for signum, handler in handlers.items():
             signal.signal(signum, handler)

@@ -63,6 +63,14 @@ class StopRequest:
         self._say(f"\nrun.py: {name}: stopping after the current chunk, with a checkpoint ({name} again stops at "
                   "once)\n")
 
+    def answer(self) -> int:
+        """The exit status of a request that a run has answered without stopping the process (it finished its last
+        chunk, or did not start), and the request cleared: a later run in the same process starts, unless another
+        signal comes."""
+        code = self.exit_code
+        self.signum = None
+        return code
+
     @property
     def requested(self) -> bool:
         return self.signum is not None
