@@ -205,8 +205,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         _print_terms(rows)
     report = {"run": file.path, "algo": config.algo, "trained_on": file.config.env, "env": config.env,
               "step": file.step, "episodes": episodes, "episode_length": config.episode_length,
-              "eval_seed": args.eval_seed, "safety_layer": bool(config.safety_layer), "device": jax.devices()[0].device_kind, "jax": jax.__version__,
-              "per_seed": rows}
+              "eval_seed": args.eval_seed, "safety_layer": bool(config.safety_layer),
+              "device": jax.devices()[0].device_kind, "jax": jax.__version__, "per_seed": rows}
     if args.video is not None or args.html is not None:
         compiling("episode 0's replay")
         _watch(args, rebuilt, agents, keys, episodes, float(result.returns[0][0]), seeds[0], log)

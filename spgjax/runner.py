@@ -26,7 +26,6 @@ saves checkpoints between calls. What it guarantees:
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import threading
 import time
@@ -59,7 +58,7 @@ def main(argv: Sequence[str] | None = None, presets: dict[str, dict[str, Any]] |
     if threading.current_thread() is threading.main_thread():
         stop.install()
     if stop.requested:  # a signal that reached the run before this one after it had ended (a suite's program)
-        sys.stderr.write(f"run.py: {signal.Signals(stop.signum).name} arrived between runs: this one did not start\n")
+        sys.stderr.write(f"run.py: {stop.name} arrived between runs: this one did not start\n")
         return stop.answer()
     try:
         plan = prepare(argv, presets or {})
@@ -303,7 +302,7 @@ def _train_and_log(config, hparams, out, resuming, quiet, devices, stop, notes, 
         if stop.requested:
             # The signal came during the last chunk: the run finished and its folder is complete, but the process
             # was asked to stop, so an in-process caller (a suite, the transfer chain) must not go on to its next.
-            sys.stderr.write(f"run.py: {signal.Signals(stop.signum).name}: the run had reached its last step; it "
+            sys.stderr.write(f"run.py: {stop.name}: the run had reached its last step; it "
                              "finished, and its folder is complete\n")
             return stop.answer()
         return 0

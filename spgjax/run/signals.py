@@ -72,6 +72,11 @@ class StopRequest:
         return code
 
     @property
+    def name(self) -> str:
+        """The requested signal's name ("SIGTERM")."""
+        return signal.Signals(self.signum).name
+
+    @property
     def requested(self) -> bool:
         return self.signum is not None
 
