@@ -8,7 +8,7 @@
 #      and a pessimistic cost critic), DDPG and DDPG + Safety Layer, Safe-SPG, SPG, all at 16 envs per seed and
 #      replay ratio 1/4; and the penalised TD3-Lag at ratio 1.
 #   2. Bounded Transfer Learning at 500k steps a stage, 3 seeds: stage 0 (DDPG, level 0), Safe-SPG at gamma_c 0.4
-#      and 0.65 on levels 1 and 2, and Baseline-SPG. Stage 0 runs at actor lr 1e-4, the stage-1 comparison's DDPG
+#      and 0.65 on levels 1 and 2 (Baseline-SPG is stage 4). Stage 0 runs at actor lr 1e-4, the stage-1 comparison's DDPG
 #      settings that learned PointGoal1 on every seed, not the thesis' 1e-2: at 1e-2 its tanh actor saturates
 #      (experiments/results/issue18-bounded-transfer-cpu/stage0-saturation), and at 1e-2 with the actor
 #      pre-activation penalty 0.1 two of three seeds did not learn level 0 in 500k steps (final returns -28.1 and
@@ -21,29 +21,34 @@
 #      with the actor penalty, and with it and a pessimistic cost critic) all gave up the goal (final returns
 #      about 0) without bringing the training cost under the limit, while at 5e-7 every seed learnt PointGoal1, at
 #      TD3's cost (lambda 0.012-0.014 at 500k). It needs no stage 0.
-# The stages write to different folders and may run at once, as processes of their own (STAGES "1", "2", "3").
+#   4. Stage 2's Baseline-SPG chain (stages 1 and 2), split from it to run beside it as a process of its own:
+#      Safe-SPG's stage-1 test returns fell to about 0 within 20k steps of its first actor updates, and Baseline-SPG
+#      (the same actor lr and search, no cost test) tells whether the lr or the cost test loses the policy.
+# The stages write to different folders and may run at once, as processes of their own (STAGES "1", "2", "3", "4").
 # Each stage keeps every finished program's small files in KEEP (default experiments/results/issue45-pointgoal-cpu/runs,
 # under version control; suite.py --keep, bounded_transfer.py --keep, which also keeps the networks a later stage
 # starts from, parts.npz, ignored by git) and skips a program finished there, so a machine lent for less time than the stage takes
 # goes on where the last one's kept files end, program by program.
-# Usage: bash experiments/safety_cpu.sh [OUT] [STAGES]    (OUT default results/issue45; STAGES default "1 2 3")
+# Usage: bash experiments/safety_cpu.sh [OUT] [STAGES]    (OUT default results/issue45; STAGES default "1 2 3 4")
 # Logs: OUT/logs/stage<N>.log. Reports: python experiments/report.py OUT/7.4-pointgoal1;
 # python experiments/bounded_transfer_report.py OUT/btl.
 set -u
-out=${1:-results/issue45}; stages=${2:-1 2 3}
+out=${1:-results/issue45}; stages=${2:-1 2 3 4}
 here=$(dirname "$0")
 keep=${KEEP:-$here/results/issue45-pointgoal-cpu/runs}
 mkdir -p "$out/logs"
+# Stages 2 and 4 share the transfer chain's settings; stage 0 is run (or skipped, once kept) by whichever starts first.
+transfer=(--steps 500000 500000 500000 --seeds 3 --num-envs 16
+          --set updates-per-step=0.25 eval-every=20000 --stage-set 0:actor-lr=1e-4
+          1:actor-preactivation-penalty=0.1 2:actor-preactivation-penalty=0.1 --keep "$keep/btl")
 for stage in $stages; do
   case $stage in
     1) python "$here/suite.py" 7.4-pointgoal1 --out "$out" --keep "$keep" --seeds 3 ;;
-    2) python "$here/bounded_transfer.py" --out "$out/btl" --chains safe baseline --cost-gammas 0.4 0.65 \
-         --steps 500000 500000 500000 --seeds 3 --num-envs 16 \
-         --set updates-per-step=0.25 eval-every=20000 --stage-set 0:actor-lr=1e-4 \
-         1:actor-preactivation-penalty=0.1 2:actor-preactivation-penalty=0.1 --keep "$keep/btl" ;;
+    2) python "$here/bounded_transfer.py" --out "$out/btl" --chains safe --cost-gammas 0.4 0.65 "${transfer[@]}" ;;
     3) python "$here/bounded_transfer.py" --out "$out/btl" --chains td3-lag --td3-lag-levels 2 \
          --steps 500000 500000 500000 --seeds 3 --num-envs 16 \
          --set updates-per-step=0.25 eval-every=20000 --keep "$keep/btl" ;;
-    *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3)" >&2; exit 2 ;;
+    4) python "$here/bounded_transfer.py" --out "$out/btl" --chains baseline "${transfer[@]}" ;;
+    *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3 4)" >&2; exit 2 ;;
   esac >> "$out/logs/stage$stage.log" 2>&1 || { echo "safety_cpu.sh: stage $stage stopped (exit $?); run again to go on" >&2; exit 1; }
 done
