@@ -1,18 +1,24 @@
 #!/usr/bin/env python3
 """The table and figures of a Bounded Transfer Learning chain folder (experiments/bounded_transfer.py).
 
-    python experiments/bounded_transfer_report.py DIR
+    python experiments/bounded_transfer_report.py DIR [--with CHAIN:STAGE=FOLDER ...]
 
 Reads every stage folder under DIR (stage0, <chain>/stage1, <chain>/stage2) and writes DIR/report.md: each
 stage's final evaluation per chain (return and episode cost, mean ± std over seeds with a 95% bootstrap interval
 of the mean, the fraction of episodes within the cost limit), next to the published PointGoal1 and PointGoal2
-figures; and DIR/stages.png, in the kind of the thesis' Fig. 7.25-7.27: test return and test cost against env
-steps per stage (columns), the mean over seeds and the band between the lowest and highest seed, one line per
-chain. A stage not yet finished shows its curve so far and no final row.
+figures; and DIR/stages.png, in the kind of the thesis' Fig. 7.25-7.27: per stage (columns), test return, test
+cost, and where the runs log them the actor loss, the critic's mean Q and the cost critic's mean Q^c (rows)
+against env steps, the mean over seeds and the band between the lowest and highest seed, one line per chain. A
+stage not yet finished shows its curve so far and no final row.
+
+--with adds a run folder made elsewhere as one chain's stage: the chain's TD3-Lag on level 1 is, at the same
+settings, the PointGoal1 comparison's run (experiments/suite.py 7.4-pointgoal1), so it need not run twice; a
+grid program's cell folder (one with its own config.json and metrics.csv) serves as well.
 """
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
@@ -49,6 +55,11 @@ def find_stages(folder: str) -> dict[tuple[str, int], str]:
             if os.path.exists(os.path.join(path, "metrics.csv")):
                 found[(chain, stage)] = path
     return found
+
+
+# The figure's rows: metrics.csv's column and its title. A row is drawn where some stage logs its column.
+CURVES = (("test_return", "test return"), ("test_cost", "test cost"), ("actor_loss", "actor loss"),
+          ("q_mean", "critic's mean Q"), ("qc_mean", "cost critic's mean Q^c"))
 
 
 def _rows(path: str) -> list[dict[str, str]]:
@@ -90,10 +101,11 @@ def figure(stages, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 3, figsize=(15, 7), squeeze=False)
-    for (chain, stage), folder in stages.items():
-        rows = _rows(folder)
-        for row, key in enumerate(("test_return", "test_cost")):
+    rows_of = {key: _rows(folder) for key, folder in stages.items()}
+    curves = [(key, title) for key, title in CURVES if any(rows and key in rows[0] for rows in rows_of.values())]
+    fig, axes = plt.subplots(len(curves), 3, figsize=(15, 3.5 * len(curves)), squeeze=False)
+    for (chain, stage), rows in rows_of.items():
+        for row, (key, _) in enumerate(curves):
             steps, values = per_step_values(rows, key)
             if not steps:
                 continue
@@ -102,27 +114,54 @@ def figure(stages, path: str) -> None:
             ax.fill_between(steps, [min(v) for v in values], [max(v) for v in values], color=line.get_color(),
                             alpha=0.15)
     for stage in range(3):
-        axes[0][stage].set_title(f"stage {stage} (pointgoal{stage}): test return")
-        axes[1][stage].set_title(f"stage {stage}: test cost")
-        axes[1][stage].axhline(25.0, color="k", linestyle=":", linewidth=1, label="cost limit 25")
-        for row in range(2):
-            axes[row][stage].set_xlabel("env steps of the stage")
-            if axes[row][stage].lines:
-                axes[row][stage].legend(fontsize=8)
+        for row, (key, title) in enumerate(curves):
+            ax = axes[row][stage]
+            ax.set_title(f"stage {stage} (pointgoal{stage}): {title}")
+            ax.set_xlabel("env steps of the stage")
+            if key == "test_cost":
+                ax.axhline(25.0, color="k", linestyle=":", linewidth=1, label="cost limit 25")
+            if ax.lines:
+                ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
 
 
+def _added_stage(text: str) -> tuple[tuple[str, int], str]:
+    """CHAIN:STAGE=FOLDER -> ((chain, stage), folder); ValueError with the line to print."""
+    name, sep, folder = text.partition("=")
+    chain, colon, stage = name.rpartition(":")
+    if not (sep and colon and chain and folder) or stage not in ("0", "1", "2"):
+        raise ValueError(f"--with {text!r}: expected CHAIN:STAGE=FOLDER with STAGE 0, 1 or 2")
+    for needed in ("config.json", "metrics.csv"):
+        if not os.path.isfile(os.path.join(folder, needed)):
+            raise ValueError(f"--with {text!r}: {folder!r} has no {needed}")
+    return (chain, int(stage)), folder
+
+
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if len(argv) != 1:
-        sys.stderr.write("usage: bounded_transfer_report.py DIR\n")
-        return 2
-    folder = argv[0]
+    parser = argparse.ArgumentParser(prog="bounded_transfer_report.py", description=__doc__.split("\n\n")[1])
+    parser.add_argument("folder", metavar="DIR", help="the chain's folder (bounded_transfer.py --out)")
+    parser.add_argument("--with", dest="added", nargs="+", default=[], metavar="CHAIN:STAGE=FOLDER",
+                        help="a run folder made elsewhere, reported as that chain's stage")
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    folder = args.folder
     stages = find_stages(folder) if os.path.isdir(folder) else {}
     if not stages:
         sys.stderr.write(f"bounded_transfer_report.py: {folder!r} holds no stage folder with a metrics.csv\n")
         return 2
+    added = {}
+    for text in args.added:
+        try:
+            key, path = _added_stage(text)
+        except ValueError as error:
+            sys.stderr.write(f"bounded_transfer_report.py: {error}\n")
+            return 2
+        if key in stages or key in added:
+            sys.stderr.write(f"bounded_transfer_report.py: --with {text!r}: {key[0]}'s stage {key[1]} is already "
+                             f"in the report\n")
+            return 2
+        added[key] = path
+    stages = dict(sorted({**stages, **added}.items(), key=lambda item: (item[0][1], item[0][0] != "stage0")))
     lines = ["# Bounded Transfer Learning: the chain's stages", ""]
     for (chain, stage), path in stages.items():
         with open(os.path.join(path, "config.json")) as f:
@@ -131,8 +170,9 @@ def main(argv=None) -> int:
         source = config.get("init_from") and os.path.normpath(config["init_from"]).split(os.sep)
         start = f", from {'/'.join(source[-1:] if source[-1] == 'stage0' else source[-2:])} ({config['init_parts']})" \
             if source else ", from scratch"
+        elsewhere = f", the run in {path}" if (chain, stage) in added else ""
         lines.append(f"- stage {stage}, {chain}: {config['algo']} on {config['env']}, {config['steps']:,} steps, "
-                     f"{config['seeds']} seed(s){start}")
+                     f"{config['seeds']} seed(s){start}{elsewhere}")
     lines += ["", *table(stages), "", "![stages](stages.png)", ""]
     with open(os.path.join(folder, "report.md"), "w") as f:
         f.write("\n".join(lines))

@@ -236,6 +236,23 @@ def test_chain_report_on_synthetic_stages(tmp_path):
     assert "- stage 1, safe-gc0.4: spg on pointgoal1, 200 steps, 2 seed(s), from stage0 (actor,critic)" in report
     assert (tmp_path / "stages.png").stat().st_size > 10_000
 
+    # --with: a run made elsewhere (the comparison's TD3-Lag cell) is reported as a chain's stage.
+    elsewhere = tmp_path.parent / f"{tmp_path.name}-comparison" / "td3-lag" / "lambda-lr-5e-07"
+    stage(elsewhere, "pointgoal1", [20.0, 22.0], [40.0, 60.0])
+    script = [sys.executable, os.path.join(ROOT, "experiments", "bounded_transfer_report.py"), str(tmp_path)]
+    result = subprocess.run([*script, "--with", f"td3-lag:1={elsewhere}"], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    report = (tmp_path / "report.md").read_text()
+    assert "| 1 | td3-lag | pointgoal1 | 200 | 21.00 ± 1.00 [20.00, 22.00] | 50.0 ± 10.0 [40.0, 60.0] | 0.00 |" in report
+    assert f"- stage 1, td3-lag: spg on pointgoal1, 200 steps, 2 seed(s), from scratch, the run in {elsewhere}" in report
+    # Bad --with: one line each, exit 2, and the report already written is kept.
+    for added, says in ((f"td3-lag:3={elsewhere}", "STAGE 0, 1 or 2"), (f"td3-lag={elsewhere}", "CHAIN:STAGE=FOLDER"),
+                        (f"td3-lag:1={tmp_path / 'absent'}", "has no config.json"),
+                        (f"safe-gc0.4:1={elsewhere}", "safe-gc0.4's stage 1 is already in the report")):
+        result = subprocess.run([*script, "--with", added], capture_output=True, text=True)
+        assert result.returncode == 2 and len(result.stderr.splitlines()) == 1 and says in result.stderr, result.stderr
+    assert (tmp_path / "report.md").read_text() == report
+
 
 def test_saturation_warning_reads_the_sources_last_evaluation(tmp_path):
     import dataclasses
