@@ -217,3 +217,34 @@ def test_ablation_report_on_synthetic_groups(tmp_path):
     # The rule's other branch: no cell within the limit gives the lowest mean cost, whatever the returns.
     cell, why = choose_default({("literal", "spgr"): ([9.0], [40.0]), ("threshold", "dpg"): ([0.0], [30.0])})
     assert cell == ("threshold", "dpg") and "lowest mean cost" in why
+
+
+def test_search_probe_figures_on_analytic_critics():
+    """experiments/safe_search_probe.py's figures from the training op's search over the analytic critics above:
+    with a reward margin larger than Q's spread the accepted a* is often rated below mu(s) (the drift the probe
+    measures), never with margin 0 or SPG's search; Q(s, a*) as the search reports it is the critic's at a*."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sys.path.insert(0, os.path.join(root, "experiments"))
+    from safe_search_probe import VARIANTS, search_stats, variant_settings
+
+    batch, samples = 512, 16
+    keys = jax.random.split(jax.random.key(3), 3)
+    obs = jax.random.normal(keys[0], (batch, 4))
+    mu = 0.9 * jnp.tanh(obs @ W) + 0.05 * jax.random.normal(keys[1], (batch, A))  # near Q's maximum
+    stored = jnp.clip(jax.random.normal(keys[2], (batch, A)), -1, 1)
+    noise = jax.random.normal(jax.random.key(4), (batch, samples, A))
+    q_batch = lambda a: -jnp.sum((a - 0.9 * jnp.tanh(obs @ W)) ** 2, axis=-1)  # noqa: E731
+    qc_batch = lambda a: jnp.exp(-jnp.sum((a - 0.9 * jnp.tanh(obs @ WC)) ** 2, axis=-1))  # noqa: E731
+    figures = {}
+    for name in VARIANTS:
+        test, d1, d2 = variant_settings(name, "threshold", 0.5, 0.6)
+        found = jax.vmap(lambda o, m, s, n: safe_spg_search(q_jax(o), qc_jax(o), m, s, n, jnp.float32(0.3), samples,
+                                                            jnp.float32(d1), jnp.float32(d2), test))(obs, mu, stored, noise)
+        figures[name] = stats = search_stats(found, q_batch, qc_batch, mu)
+        assert stats["q_check"] < 1e-5
+        assert stats["moved"] == pytest.approx(float(jnp.mean(found.improved)))
+    assert figures["as run"]["q_below"] > 0.2 and figures["as run"]["q_gain"] < 0
+    for name in ("margin 0", "spg"):
+        assert figures[name]["q_below"] == 0 and figures[name]["q_gain"] >= 0
+    assert figures["spg"]["rejected"] == 0 and figures["as run"]["rejected"] > 0
+    assert variant_settings("relative", "threshold", 0.5, 0.6) == ("relative", 0.5, 0.6)
