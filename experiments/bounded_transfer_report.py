@@ -18,7 +18,6 @@ grid program's cell folder (one with its own config.json and metrics.csv) serves
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import os
@@ -29,6 +28,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from safety_pointgoal1_report import bootstrap_ci  # noqa: E402
 
+from spgjax.cli import OneLineParser  # noqa: E402
 from spgjax.plots import per_step_values  # noqa: E402
 
 # Published final return / episode cost at cost limit 25 (../shared POINTGOAL.md): OmniSafe's off-policy
@@ -139,7 +139,7 @@ def _added_stage(text: str) -> tuple[tuple[str, int], str]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="bounded_transfer_report.py", description=__doc__.split("\n\n")[1])
+    parser = OneLineParser(prog="bounded_transfer_report.py", description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("folder", metavar="DIR", help="the chain's folder (bounded_transfer.py --out)")
     parser.add_argument("--with", dest="added", nargs="+", default=[], metavar="CHAIN:STAGE=FOLDER",
                         help="a run folder made elsewhere, reported as that chain's stage")

@@ -7,8 +7,9 @@ whether the critic rates it above or below it, under the run's cost test and und
 RUN_DIR is a Safe-SPG run (``--algo safe-spg``) with a checkpoint, or an SPG one (then only the ``spg`` variant,
 its own search, is run: Baseline-SPG's beside Safe-SPG's). From its newest checkpoint the script takes
 each seed's actor, critic, cost critic and replay buffer, draws ``--states`` replayed transitions per seed, and
-runs the search (``spgjax.agents.safe_spg.batched_safe_search``, the training update's op) with the run's M, rounds, sigma^2,
-delta1 and delta2 at the checkpoint's update count, in four variants on the same states and noise:
+runs the search (``spgjax.agents.safe_spg.batched_safe_search``, the training update's op) with the run's M,
+rounds, sigma^2, delta1 and delta2 at the checkpoint's update count, in four variants on the same states and
+noise:
 
 - ``as run``: the run's cost test and reward margin delta1;
 - ``margin 0``: the run's cost test, delta1 = 0 (a candidate must beat the best so far);
@@ -43,8 +44,9 @@ def search_stats(found, q_fn, qc_fn, mu) -> dict[str, float]:
 
     gain = found.q_best - found.q_start
     qc_change = qc_fn(found.action) - qc_fn(mu)
+    distance = jnp.linalg.norm(found.action - mu, axis=-1)
     return dict(moved=float(jnp.mean(found.improved)), q_gain=float(jnp.mean(gain)),
-                q_below=float(jnp.mean(gain < 0)), distance=float(jnp.mean(jnp.linalg.norm(found.action - mu, axis=-1))),
+                q_below=float(jnp.mean(gain < 0)), distance=float(jnp.mean(distance)),
                 qc_change=float(jnp.mean(qc_change)), rejected=float(jnp.mean(found.cost_rejected)),
                 q_check=float(jnp.max(jnp.abs(q_fn(found.action) - found.q_best))))
 
@@ -134,7 +136,7 @@ def probe(run_dir: str, states: int, seed: int = 0) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = OneLineParser(description=__doc__.split("\n")[0])
+    parser = OneLineParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--run", required=True, help="a Safe-SPG run folder with a checkpoint")
     parser.add_argument("--states", type=int, default=2048, help="replayed states per seed (default 2048)")
     parser.add_argument("--json", default=None, help="also write the figures to this JSON file")

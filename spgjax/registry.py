@@ -171,9 +171,14 @@ _SAFE_SPG_FIELDS = (
     Field("kappa_start", 0.9,
           "Safe-SPG: kappa of delta1 = kappa delta2 (eq. 5.10) at the start, falling linearly to --kappa-end over "
           "--kappa-decay-steps (thesis 7.4.2: 0.9 -> 0.5).", low=0.0, low_closed=False, high=1.0),
+    # kappa_end may be 0, outside the thesis' kappa in (0, 1): with the threshold test the reward margin delta1 buys
+    # no lower cost (a candidate under the threshold need not cost less than the best), and on PointGoal1 a margin
+    # of 0.05 exceeds what the critic's Q varies over the search's reach, so a* drifts to actions the critic rates
+    # no better than mu(s) (experiments/safe_search_probe.py). kappa_end 0 with --kappa-decay-steps 1 removes it.
     Field("kappa_end", 0.5,
-          "Safe-SPG: kappa at the end of its decay (thesis 7.4.2: 0.5).", low=0.0, low_closed=False,
-          at_most="kappa_start"),
+          "Safe-SPG: kappa at the end of its decay (thesis 7.4.2: 0.5). 0 takes the reward margin delta1 to 0; with "
+          "--kappa-decay-steps 1 a candidate must beat the best so far from the first update, as in SPG's search, "
+          "and delta2 (the cost test's margin or threshold) is unchanged.", low=0.0, at_most="kappa_start"),
     Field("kappa_decay_steps", 0.0,
           "Safe-SPG: gradient updates over which kappa falls to --kappa-end (0: the run's number of gradient "
           "updates, \"through the course of training\", thesis 7.4.2).", low=0.0),

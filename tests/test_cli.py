@@ -62,6 +62,7 @@ def kill_at_checkpoint(args, out, step, env=None):
     (["--algo", "safe-spg", "--env", "hopper"], "has none"),
     (["--algo", "safe-spg", "--env", "pointgoal1", "--cost-test", "lower"], "lower"),
     (["--algo", "safe-spg", "--env", "pointgoal1", "--kappa-end", "0.95"], "--kappa-end"),
+    (["--algo", "safe-spg", "--env", "pointgoal1", "--kappa-end", "-0.1"], "--kappa-end"),
     (["--pointgoal-full-obs"], "PointGoal tasks only"),
     (["--algo", "ddpg", "--env", "pointgoal1", "--safety-layer", "--safety-hidden", "0"], "--safety-hidden"),
     (["--grid", "batch-size=32,64"], "a static setting"),

@@ -136,6 +136,11 @@ def test_kappa_schedule_values():
         assert float(delta2) == pytest.approx(0.05 / 0.9)
         assert float(delta1) == pytest.approx(kappa * 0.05 / 0.9, rel=1e-6)
     assert float(safe_margins(hp, jnp.int32(0))[0]) == pytest.approx(0.05)  # delta1 starts at --safe-delta1
+    # --kappa-end 0 --kappa-decay-steps 1: no reward margin from the first update on, the cost threshold kept.
+    none = HParams(safe_delta1=0.05, kappa_start=0.9, kappa_end=0.0, kappa_decay_steps=1.0)
+    for t in (1, 2, 10_000):
+        delta1, delta2 = safe_margins(none, jnp.int32(t))
+        assert float(delta1) == 0.0 and float(delta2) == pytest.approx(0.05 / 0.9)
 
 
 COST_PROBE = dict(env="pointgoal1", steps=3000, eval_every=1000, warmup_steps=300, spg_samples=8, batch_size=64,
@@ -238,8 +243,11 @@ def test_search_probe_figures_on_analytic_critics():
     figures = {}
     for name in VARIANTS:
         test, d1, d2 = variant_settings(name, "threshold", 0.5, 0.6)
-        found = jax.vmap(lambda o, m, s, n: safe_spg_search(q_jax(o), qc_jax(o), m, s, n, jnp.float32(0.3), samples,
-                                                            jnp.float32(d1), jnp.float32(d2), test))(obs, mu, stored, noise)
+        def row(o, m, s, n, d1=d1, d2=d2, test=test):
+            return safe_spg_search(q_jax(o), qc_jax(o), m, s, n, jnp.float32(0.3), samples, jnp.float32(d1),
+                                   jnp.float32(d2), test)
+
+        found = jax.vmap(row)(obs, mu, stored, noise)
         figures[name] = stats = search_stats(found, q_batch, qc_batch, mu)
         assert stats["q_check"] < 1e-5
         assert stats["moved"] == pytest.approx(float(jnp.mean(found.improved)))

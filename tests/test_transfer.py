@@ -243,8 +243,10 @@ def test_chain_report_on_synthetic_stages(tmp_path):
     result = subprocess.run([*script, "--with", f"td3-lag:1={elsewhere}"], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     report = (tmp_path / "report.md").read_text()
-    assert "| 1 | td3-lag | pointgoal1 | 200 | 21.00 ± 1.00 [20.00, 22.00] | 50.0 ± 10.0 [40.0, 60.0] | 0.00 |" in report
-    assert f"- stage 1, td3-lag: spg on pointgoal1, 200 steps, 2 seed(s), from scratch, the run in {elsewhere}" in report
+    assert ("| 1 | td3-lag | pointgoal1 | 200 | 21.00 ± 1.00 [20.00, 22.00] | 50.0 ± 10.0 [40.0, 60.0] | 0.00 |"
+            in report)
+    assert (f"- stage 1, td3-lag: spg on pointgoal1, 200 steps, 2 seed(s), from scratch, the run in {elsewhere}"
+            in report)
     # Bad --with: one line each, exit 2, and the report already written is kept.
     for added, says in ((f"td3-lag:3={elsewhere}", "STAGE 0, 1 or 2"), (f"td3-lag={elsewhere}", "CHAIN:STAGE=FOLDER"),
                         (f"td3-lag:1={tmp_path / 'absent'}", "has no config.json"),
