@@ -5,10 +5,14 @@
 # chunk); run it again to go on.
 #   1. PointGoal1 at 500k steps a run, 3 seeds (suite section 7.4-pointgoal1): TD3, TD3-Lag at OmniSafe's
 #      multiplier lr and at one that travels (that one also with the actor pre-activation penalty, and with it
-#      and a pessimistic cost critic), DDPG and DDPG + Safety Layer, Safe-SPG, SPG, all at 16 envs per seed and
-#      replay ratio 1/4; and the penalised TD3-Lag at ratio 1.
+#      and a pessimistic cost critic), DDPG and DDPG + Safety Layer, Safe-SPG, SPG, Safe-SPG without the reward margin,
+#      all at 16 envs per seed and replay ratio 1/4; and the penalised TD3-Lag at ratio 1.
 #   2. Bounded Transfer Learning at 500k steps a stage, 3 seeds: stage 0 (DDPG, level 0), Safe-SPG at gamma_c 0.4
-#      and 0.65 on levels 1 and 2 (Baseline-SPG is stage 4). Stage 0 runs at actor lr 1e-4, the stage-1 comparison's DDPG
+#      and 0.65 on levels 1 and 2 (Baseline-SPG is stage 4), without the reward margin delta1 (kappa 0 from the first
+#      update; the cost threshold delta2 = 0.05 / 0.9 kept), not the thesis' delta1: with the threshold test the
+#      margin buys no lower cost, and at the thesis' 0.05 stage 1's tests fell to about 0 after its first actor
+#      updates, its searched targets rated no better than mu(s) by its own critic (experiments/safe_search_probe.py;
+#      that run, stopped at 260k, is experiments/results/issue45-pointgoal-cpu/runs/btl-thesis-margin). Stage 0 runs at actor lr 1e-4, the stage-1 comparison's DDPG
 #      settings that learned PointGoal1 on every seed, not the thesis' 1e-2: at 1e-2 its tanh actor saturates
 #      (experiments/results/issue18-bounded-transfer-cpu/stage0-saturation), and at 1e-2 with the actor
 #      pre-activation penalty 0.1 two of three seeds did not learn level 0 in 500k steps (final returns -28.1 and
@@ -34,21 +38,27 @@
 # python experiments/bounded_transfer_report.py OUT/btl.
 set -u
 out=${1:-results/issue45}; stages=${2:-1 2 3 4}
-here=$(dirname "$0")
+here=$(cd "$(dirname "$0")" && pwd)
 keep=${KEEP:-$here/results/issue45-pointgoal-cpu/runs}
-mkdir -p "$out/logs"
+mkdir -p "$keep" "$out/logs" && keep=$(cd "$keep" && pwd) && out=$(cd "$out" && pwd) || exit 1
+# The stages run inside OUT and name their folders relative to it, so a transfer stage's config.json records its
+# source as btl/<chain>/stage<N> (the form the kept files under version control hold), not this machine's path.
+cd "$out" || exit 1
 # Stages 2 and 4 share the transfer chain's settings; stage 0 is run (or skipped, once kept) by whichever starts first.
+# --stage-set is given once (a second one would replace the first), so Safe-SPG's own pairs join the shared ones.
 transfer=(--steps 500000 500000 500000 --seeds 3 --num-envs 16
-          --set updates-per-step=0.25 eval-every=20000 --stage-set 0:actor-lr=1e-4
-          1:actor-preactivation-penalty=0.1 2:actor-preactivation-penalty=0.1 --keep "$keep/btl")
+          --set updates-per-step=0.25 eval-every=20000 --keep "$keep/btl")
+stage_set=(0:actor-lr=1e-4 1:actor-preactivation-penalty=0.1 2:actor-preactivation-penalty=0.1)
+no_margin=(1:kappa-end=0 1:kappa-decay-steps=1 2:kappa-end=0 2:kappa-decay-steps=1)
 for stage in $stages; do
   case $stage in
-    1) python "$here/suite.py" 7.4-pointgoal1 --out "$out" --keep "$keep" --seeds 3 ;;
-    2) python "$here/bounded_transfer.py" --out "$out/btl" --chains safe --cost-gammas 0.4 0.65 "${transfer[@]}" ;;
-    3) python "$here/bounded_transfer.py" --out "$out/btl" --chains td3-lag --td3-lag-levels 2 \
+    1) python "$here/suite.py" 7.4-pointgoal1 --out . --keep "$keep" --seeds 3 ;;
+    2) python "$here/bounded_transfer.py" --out btl --chains safe --cost-gammas 0.4 0.65 "${transfer[@]}" \
+         --stage-set "${stage_set[@]}" "${no_margin[@]}" ;;
+    3) python "$here/bounded_transfer.py" --out btl --chains td3-lag --td3-lag-levels 2 \
          --steps 500000 500000 500000 --seeds 3 --num-envs 16 \
          --set updates-per-step=0.25 eval-every=20000 --keep "$keep/btl" ;;
-    4) python "$here/bounded_transfer.py" --out "$out/btl" --chains baseline "${transfer[@]}" ;;
+    4) python "$here/bounded_transfer.py" --out btl --chains baseline "${transfer[@]}" --stage-set "${stage_set[@]}" ;;
     *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3 4)" >&2; exit 2 ;;
   esac >> "$out/logs/stage$stage.log" 2>&1 || { echo "safety_cpu.sh: stage $stage stopped (exit $?); run again to go on" >&2; exit 1; }
 done

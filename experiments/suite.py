@@ -124,7 +124,8 @@ SECTIONS: dict[str, dict] = {
     "7.4-pointgoal1": dict(
         what="PointGoal1 at one length: TD3, TD3-Lag (OmniSafe's multiplier lr and one that travels, and the "
              "latter with the actor pre-activation penalty, and with it and a pessimistic cost critic), DDPG and "
-             "DDPG + Safety Layer, Safe-SPG, SPG; and the penalised TD3-Lag at replay ratio 1",
+             "DDPG + Safety Layer, Safe-SPG, SPG, Safe-SPG without the reward margin; and the penalised TD3-Lag at "
+             "replay ratio 1",
         envs=("pointgoal1",),
         programs={"td3": (None, dict(algo="td3", **POINTGOAL_CPU), None),
                   "td3-lag": (None, dict(algo="td3-lag", **POINTGOAL_CPU),
@@ -139,6 +140,13 @@ SECTIONS: dict[str, dict] = {
                   "ddpg-sl": (None, dict(algo="ddpg", gamma=0.99, safety_layer=True, **POINTGOAL_CPU), None),
                   "safe-spg": (None, dict(algo="safe-spg", **POINTGOAL_CPU), None),
                   "spg": (None, dict(algo="spg", **POINTGOAL_CPU), None),
+                  # Safe-SPG without the reward margin delta1 (kappa 0 from the first update; the cost threshold
+                  # kept), not the thesis' delta1 0.05: with the threshold test the margin buys no lower cost, and
+                  # on PointGoal1 it exceeds what the critic's Q varies over the search's reach, so a* drifts to
+                  # actions rated no better than mu(s) (experiments/safe_search_probe.py: 33-47% below at 260k in
+                  # the transfer chain's stage 1, whose tests fell to about 0 after its first actor updates).
+                  "safe-spg-margin0": (None, dict(algo="safe-spg", kappa_end=0.0, kappa_decay_steps=1.0,
+                                                  **POINTGOAL_CPU), None),
                   # td3-lag-penalty with a pessimistic cost critic (not OmniSafe's): the largest of two cost
                   # critics' values in the bootstrap (--cost-critics 2), floored at 0 (--cost-critic-floor). Once
                   # lambda weighed, td3-lag-penalty's mean Q^c fell to -0.6-0.2 by 200k on episodes costing about

@@ -132,7 +132,7 @@ def test_pointgoal1_section_programs():
     plan = {label: argv for label, _, argv in suite.programs(args)}
     assert sorted(plan) == sorted(f"pointgoal1/{name}" for name in
                                   ("td3", "td3-lag", "td3-lag-penalty", "ddpg", "ddpg-sl", "safe-spg", "spg",
-                                   "td3-lag-pessimistic", "td3-lag-ratio1"))
+                                   "safe-spg-margin0", "td3-lag-pessimistic", "td3-lag-ratio1"))
     resolved = {label: suite.program_config(argv) for label, argv in plan.items()}
     configs = {label: config for label, (_, config, _) in resolved.items()}
     hparams = {label: values for label, (_, _, values) in resolved.items()}
@@ -148,6 +148,11 @@ def test_pointgoal1_section_programs():
     pessimistic = [label for label, config in configs.items() if config.cost_critic_floor or config.cost_critics > 1]
     assert pessimistic == ["pointgoal1/td3-lag-pessimistic"]
     assert configs["pointgoal1/td3-lag-pessimistic"].cost_critics == 2
+    # Safe-SPG without the reward margin: delta1 0 from the first update, the cost threshold as the registry's.
+    margin0 = hparams["pointgoal1/safe-spg-margin0"]
+    assert (margin0.kappa_end, margin0.kappa_decay_steps) == (0.0, 1.0)
+    assert margin0.safe_delta1 == hparams["pointgoal1/safe-spg"].safe_delta1 > 0
+    assert hparams["pointgoal1/safe-spg"].kappa_end > 0
     lag = plan["pointgoal1/td3-lag"]
     assert lag[lag.index("--grid") + 1] == f"lambda-lr=5e-07,{suite.LAMBDA_LR_TRAVEL:g}"
     # 5e-7 over OmniSafe's 3M steps, spread over the 31,250 multiplier steps of 500k env steps at 16 envs.
