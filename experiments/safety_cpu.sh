@@ -12,8 +12,9 @@
 #      update; the cost threshold delta2 = 0.05 / 0.9 kept), not the thesis' delta1: with the threshold test the
 #      margin buys no lower cost, and at the thesis' 0.05 stage 1's tests fell to about 0 after its first actor
 #      updates, its searched targets rated no better than mu(s) by its own critic (experiments/safe_search_probe.py;
-#      that run, stopped at 260k, is experiments/results/issue45-pointgoal-cpu/runs/btl-thesis-margin). Stage 0 runs at actor lr 1e-4, the stage-1 comparison's DDPG
-#      settings that learned PointGoal1 on every seed, not the thesis' 1e-2: at 1e-2 its tanh actor saturates
+#      that run, stopped at 260k, is experiments/results/issue45-pointgoal-cpu/runs/btl-thesis-margin). Stage 0
+#      runs at actor lr 1e-4, the stage-1 comparison's DDPG settings that learned PointGoal1 on every seed, not the
+#      thesis' 1e-2: at 1e-2 its tanh actor saturates
 #      (experiments/results/issue18-bounded-transfer-cpu/stage0-saturation), and at 1e-2 with the actor
 #      pre-activation penalty 0.1 two of three seeds did not learn level 0 in 500k steps (final returns -28.1 and
 #      -14.5; experiments/results/issue45-pointgoal-cpu/runs/btl-stage0-lr1e-2). Stages 1 and 2 keep the
@@ -25,9 +26,8 @@
 #      with the actor penalty, and with it and a pessimistic cost critic) all gave up the goal (final returns
 #      about 0) without bringing the training cost under the limit, while at 5e-7 every seed learnt PointGoal1, at
 #      TD3's cost (lambda 0.012-0.014 at 500k). It needs no stage 0.
-#   4. Stage 2's Baseline-SPG chain (stages 1 and 2), split from it to run beside it as a process of its own:
-#      Safe-SPG's stage-1 test returns fell to about 0 within 20k steps of its first actor updates, and Baseline-SPG
-#      (the same actor lr and search, no cost test) tells whether the lr or the cost test loses the policy.
+#   4. The Baseline-SPG chain (stages 1 and 2: SPG at Safe-SPG's actor lrs and penalty, with the thesis' search and
+#      no cost test), the reference Safe-SPG is read against, as a process of its own beside stage 2.
 # The stages write to different folders and may run at once, as processes of their own (STAGES "1", "2", "3", "4").
 # Each stage keeps every finished program's small files in KEEP (default experiments/results/issue45-pointgoal-cpu/runs,
 # under version control; suite.py --keep, bounded_transfer.py --keep, which also keeps the networks a later stage
@@ -44,7 +44,8 @@ mkdir -p "$keep" "$out/logs" && keep=$(cd "$keep" && pwd) && out=$(cd "$out" && 
 # The stages run inside OUT and name their folders relative to it, so a transfer stage's config.json records its
 # source as btl/<chain>/stage<N> (the form the kept files under version control hold), not this machine's path.
 cd "$out" || exit 1
-# Stages 2 and 4 share the transfer chain's settings; stage 0 is run (or skipped, once kept) by whichever starts first.
+# Stages 2, 3 and 4 share the transfer chain's settings; stage 0 is run (or skipped, once kept) by whichever of 2 and 4
+# starts first.
 # --stage-set is given once (a second one would replace the first), so Safe-SPG's own pairs join the shared ones.
 transfer=(--steps 500000 500000 500000 --seeds 3 --num-envs 16
           --set updates-per-step=0.25 eval-every=20000 --keep "$keep/btl")
@@ -55,9 +56,7 @@ for stage in $stages; do
     1) python "$here/suite.py" 7.4-pointgoal1 --out . --keep "$keep" --seeds 3 ;;
     2) python "$here/bounded_transfer.py" --out btl --chains safe --cost-gammas 0.4 0.65 "${transfer[@]}" \
          --stage-set "${stage_set[@]}" "${no_margin[@]}" ;;
-    3) python "$here/bounded_transfer.py" --out btl --chains td3-lag --td3-lag-levels 2 \
-         --steps 500000 500000 500000 --seeds 3 --num-envs 16 \
-         --set updates-per-step=0.25 eval-every=20000 --keep "$keep/btl" ;;
+    3) python "$here/bounded_transfer.py" --out btl --chains td3-lag --td3-lag-levels 2 "${transfer[@]}" ;;
     4) python "$here/bounded_transfer.py" --out btl --chains baseline "${transfer[@]}" --stage-set "${stage_set[@]}" ;;
     *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3 4)" >&2; exit 2 ;;
   esac >> "$out/logs/stage$stage.log" 2>&1 || { echo "safety_cpu.sh: stage $stage stopped (exit $?); run again to go on" >&2; exit 1; }
