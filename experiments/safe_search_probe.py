@@ -67,34 +67,16 @@ def probe(run_dir: str, states: int, seed: int = 0) -> dict:
     import jax.numpy as jnp
 
     from spgjax.agents.safe_spg import batched_safe_search, safe_margins
-    from spgjax.checkpoint import Checkpointer
-    from spgjax.config import ConfigError, from_dict
+    from spgjax.config import ConfigError
     from spgjax.networks import make_networks
     from spgjax.ops import linear_schedule
-    from spgjax.policy import _restored
-    from spgjax.run.folder import checkpoint_steps
+    from spgjax.policy import restore_run
     from spgjax.search import search_rounds
 
-    try:
-        with open(os.path.join(run_dir, "config.json")) as f:
-            saved = json.load(f)
-        config, hparams = from_dict(saved)
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        raise ConfigError(f"{run_dir!r} is not a readable spgjax run folder ({type(err).__name__})") from None
+    config, hparams, _, state, seeds = restore_run(run_dir, "probe the search from", "probing step {step}'s search")
     if config.algo not in ("safe-spg", "spg"):
         raise ConfigError(f"{run_dir!r} is a {config.algo} run; the probe reads Safe-SPG's search (or SPG's)")
     safe = config.algo == "safe-spg"
-    if saved.get("grid") or saved.get("grid_run"):
-        raise ConfigError(f"{run_dir!r} belongs to a --grid run; probe a run of its own")
-    steps = checkpoint_steps(run_dir)
-    if not steps:
-        raise ConfigError(f"{run_dir!r} holds no checkpoint")
-    seeds = [config.seed + i for i in range(config.seeds)]
-    checkpointer = Checkpointer(os.path.join(run_dir, "checkpoints"))
-    try:
-        _, state = _restored(checkpointer, steps[-1], config, hparams, seeds)
-    finally:
-        checkpointer.close()
     env_obs = state.replay.data.obs.shape[-1]
     action_size = state.replay.data.action.shape[-1]
     networks = make_networks(env_obs, action_size, config.actor_hidden, config.critic_hidden,
@@ -102,7 +84,8 @@ def probe(run_dir: str, states: int, seed: int = 0) -> dict:
     cost_networks = make_networks(env_obs, action_size, config.actor_hidden, config.critic_hidden,
                                   config.critic_action_layer, config.cost_critics)
     rounds = search_rounds(config.search, config.spg_samples, config.search_rounds)
-    out = dict(run=run_dir, step=steps[-1], states=states, variants={})
+    step = int(np.asarray(state.env_steps).reshape(-1)[0])
+    out = dict(run=run_dir, step=step, states=states, variants={})
     key = jax.random.key(seed)
     for index, run_seed in enumerate(seeds):
         pick = jax.tree.map(lambda x: x[index], state)

@@ -335,17 +335,14 @@ def export_state(out: str, config: TrainConfig, hparams: HParams, trainer, state
     return path
 
 
-def export_from_checkpoint(run_dir: str) -> str:
-    """Write ``run_dir``/policy.npz from the run's latest checkpoint (a run of an older spgjax, which wrote none).
-    Refuses a folder that already has one, a --grid folder (export writes each cell's) and one without
-    checkpoints. Returns the file's path."""
+def restore_run(run_dir: str, doing: str, then: str):
+    """(config, hparams, trainer, seed-vmapped state, seeds) of the newest checkpoint of ``run_dir`` that restores;
+    damaged newer ones are set aside, each named on stderr (as a resume does). Refuses, with a PolicyError, a
+    folder that is not a readable run, a --grid folder and one without checkpoints. ``doing`` names the use in
+    those errors ("export a policy from"), ``then`` in restore_newest's ("exporting step {step}'s policy")."""
     from spgjax.checkpoint import Checkpointer
     from spgjax.run.folder import checkpoint_steps, restore_newest
 
-    if not os.path.isdir(run_dir):
-        raise PolicyError(f"{run_dir!r} is not a folder")
-    if os.path.exists(os.path.join(run_dir, POLICY_FILE)):
-        raise PolicyError(f"{run_dir!r} already has {POLICY_FILE}; nothing to export")
     try:
         with open(os.path.join(run_dir, "config.json")) as f:
             saved = json.load(f)
@@ -353,25 +350,34 @@ def export_from_checkpoint(run_dir: str) -> str:
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise PolicyError(f"{run_dir!r} is not a readable spgjax run folder ({type(err).__name__})") from None
     if saved.get("grid") or saved.get("grid_run"):
-        raise PolicyError(f"{run_dir!r} belongs to a --grid run; export from checkpoints of a grid is not "
+        raise PolicyError(f"{run_dir!r} belongs to a --grid run; to {doing} checkpoints of a grid is not "
                           "supported: rerun the cell on its own")
-    folder = os.path.join(run_dir, "checkpoints")
     if not checkpoint_steps(run_dir):
-        raise PolicyError(f"{run_dir!r} holds no checkpoint to export a policy from")
-
+        raise PolicyError(f"{run_dir!r} holds no checkpoint to {doing}")
     seeds = [config.seed + i for i in range(config.seeds)]
-    checkpointer = Checkpointer(folder)
+    checkpointer = Checkpointer(os.path.join(run_dir, "checkpoints"))
     try:
-        # The newest checkpoint that restores; damaged newer ones are set aside, each named (as a resume does).
         (trainer, state), _, set_aside = restore_newest(
-            checkpointer, lambda step: _restored(checkpointer, step, config, hparams, seeds),
-            "exporting step {step}'s policy")
+            checkpointer, lambda step: _restored(checkpointer, step, config, hparams, seeds), then)
         for line in set_aside:
             print(f"spgjax: warning: {line}", file=sys.stderr, flush=True)
     except ConfigError as err:
         raise PolicyError(str(err)) from None
     finally:
         checkpointer.close()
+    return config, hparams, trainer, state, seeds
+
+
+def export_from_checkpoint(run_dir: str) -> str:
+    """Write ``run_dir``/policy.npz from the run's latest checkpoint (a run of an older spgjax, which wrote none).
+    Refuses a folder that already has one, a --grid folder (export writes each cell's) and one without
+    checkpoints. Returns the file's path."""
+    if not os.path.isdir(run_dir):
+        raise PolicyError(f"{run_dir!r} is not a folder")
+    if os.path.exists(os.path.join(run_dir, POLICY_FILE)):
+        raise PolicyError(f"{run_dir!r} already has {POLICY_FILE}; nothing to export")
+    config, hparams, trainer, state, seeds = restore_run(run_dir, "export a policy from",
+                                                         "exporting step {step}'s policy")
     return export_state(run_dir, config, hparams, trainer, state, seeds)
 
 
