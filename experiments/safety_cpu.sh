@@ -8,7 +8,7 @@
 #      and a pessimistic cost critic), DDPG and DDPG + Safety Layer, Safe-SPG, SPG, Safe-SPG without the reward margin,
 #      all at 16 envs per seed and replay ratio 1/4; and the penalised TD3-Lag at ratio 1.
 #   2. Bounded Transfer Learning at 500k steps a stage, 3 seeds: stage 0 (DDPG, level 0), Safe-SPG at gamma_c 0.4
-#      and 0.65 on levels 1 and 2 (Baseline-SPG is stage 4), without the reward margin delta1 (kappa 0 from the first
+#      on levels 1 and 2 (gamma_c 0.65 is stage 5, Baseline-SPG stage 4), without the reward margin delta1 (kappa 0 from the first
 #      update; the cost threshold delta2 = 0.05 / 0.9 kept), not the thesis' delta1: with the threshold test the
 #      margin buys no lower cost, and at the thesis' 0.05 stage 1's tests fell to about 0 after its first actor
 #      updates, its searched targets rated no better than mu(s) by its own critic (experiments/safe_search_probe.py;
@@ -28,24 +28,27 @@
 #      TD3's cost (lambda 0.012-0.014 at 500k). It needs no stage 0.
 #   4. The Baseline-SPG chain (stages 1 and 2: SPG at Safe-SPG's actor lrs and penalty, with the thesis' search and
 #      no cost test), the reference Safe-SPG is read against, as a process of its own beside stage 2.
-# The stages write to different folders and may run at once, as processes of their own (STAGES "1", "2", "3", "4").
+#   5. Safe-SPG's chain at gamma_c 0.65, as stage 2 sets it, as a process of its own: each chain is 1M steps in
+#      series, so the two gammas run side by side rather than one after the other.
+# The stages write to different folders and may run at once, as processes of their own (STAGES "1" to "5"; a run
+# folder takes one process at a time, so a second one on the same folder stops with its lock's message).
 # Each stage keeps every finished program's small files in KEEP (default experiments/results/issue45-pointgoal-cpu/runs,
 # under version control; suite.py --keep, bounded_transfer.py --keep, which also keeps the networks a later stage
 # starts from, parts.npz, ignored by git) and skips a program finished there, so a machine lent for less time than the stage takes
 # goes on where the last one's kept files end, program by program.
-# Usage: bash experiments/safety_cpu.sh [OUT] [STAGES]    (OUT default results/issue45; STAGES default "1 2 3 4")
+# Usage: bash experiments/safety_cpu.sh [OUT] [STAGES]    (OUT default results/issue45; STAGES default "1 2 3 4 5")
 # Logs: OUT/logs/stage<N>.log. Reports: python experiments/report.py OUT/7.4-pointgoal1;
 # python experiments/bounded_transfer_report.py OUT/btl.
 set -u
-out=${1:-results/issue45}; stages=${2:-1 2 3 4}
+out=${1:-results/issue45}; stages=${2:-1 2 3 4 5}
 here=$(cd "$(dirname "$0")" && pwd)
 keep=${KEEP:-$here/results/issue45-pointgoal-cpu/runs}
 mkdir -p "$keep" "$out/logs" && keep=$(cd "$keep" && pwd) && out=$(cd "$out" && pwd) || exit 1
 # The stages run inside OUT and name their folders relative to it, so a transfer stage's config.json records its
 # source as btl/<chain>/stage<N> (the form the kept files under version control hold), not this machine's path.
 cd "$out" || exit 1
-# Stages 2, 3 and 4 share the transfer chain's settings; stage 0 is run (or skipped, once kept) by whichever of 2 and 4
-# starts first.
+# Stages 2 to 5 share the transfer chain's settings; stage 0 is run (or skipped, once kept) by whichever of 2, 4 and
+# 5 starts first.
 # --stage-set is given once (a second one would replace the first), so Safe-SPG's own pairs join the shared ones.
 transfer=(--steps 500000 500000 500000 --seeds 3 --num-envs 16
           --set updates-per-step=0.25 eval-every=20000 --keep "$keep/btl")
@@ -54,10 +57,11 @@ no_margin=(1:kappa-end=0 1:kappa-decay-steps=1 2:kappa-end=0 2:kappa-decay-steps
 for stage in $stages; do
   case $stage in
     1) python "$here/suite.py" 7.4-pointgoal1 --out . --keep "$keep" --seeds 3 ;;
-    2) python "$here/bounded_transfer.py" --out btl --chains safe --cost-gammas 0.4 0.65 "${transfer[@]}" \
+    2|5) gamma_c=0.4; [ "$stage" = 5 ] && gamma_c=0.65
+       python "$here/bounded_transfer.py" --out btl --chains safe --cost-gammas $gamma_c "${transfer[@]}" \
          --stage-set "${stage_set[@]}" "${no_margin[@]}" ;;
     3) python "$here/bounded_transfer.py" --out btl --chains td3-lag --td3-lag-levels 2 "${transfer[@]}" ;;
     4) python "$here/bounded_transfer.py" --out btl --chains baseline "${transfer[@]}" --stage-set "${stage_set[@]}" ;;
-    *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3 4)" >&2; exit 2 ;;
+    *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3 4 5)" >&2; exit 2 ;;
   esac >> "$out/logs/stage$stage.log" 2>&1 || { echo "safety_cpu.sh: stage $stage stopped (exit $?); run again to go on" >&2; exit 1; }
 done
