@@ -30,17 +30,20 @@
 #      no cost test), the reference Safe-SPG is read against, as a process of its own beside stage 2.
 #   5. Safe-SPG's chain at gamma_c 0.65, as stage 2 sets it, as a process of its own: each chain is 1M steps in
 #      series, so the two gammas run side by side rather than one after the other.
-# The stages write to different folders and may run at once, as processes of their own (STAGES "1" to "5"; a run
+#   6. Stage 1's ratio-1 program (td3-lag-ratio1, the longest: TD3 ran at 164 env steps/s at ratio 1 against 448 at
+#      1/4, benchmarks/RESULTS.md) as a process of its own, so it need not wait for the rest of stage 1's queue;
+#      stage 1 skips it once it is kept.
+# The stages write to different folders and may run at once, as processes of their own (STAGES "1" to "6"; a run
 # folder takes one process at a time, so a second one on the same folder stops with its lock's message).
 # Each stage keeps every finished program's small files in KEEP (default experiments/results/issue45-pointgoal-cpu/runs,
 # under version control; suite.py --keep, bounded_transfer.py --keep, which also keeps the networks a later stage
 # starts from, parts.npz, ignored by git) and skips a program finished there, so a machine lent for less time than the stage takes
 # goes on where the last one's kept files end, program by program.
-# Usage: bash experiments/safety_cpu.sh [OUT] [STAGES]    (OUT default results/issue45; STAGES default "1 2 3 4 5")
+# Usage: bash experiments/safety_cpu.sh [OUT] [STAGES]    (OUT default results/issue45; STAGES default "1 2 3 4 5 6")
 # Logs: OUT/logs/stage<N>.log. Reports: python experiments/report.py OUT/7.4-pointgoal1;
 # python experiments/bounded_transfer_report.py OUT/btl.
 set -u
-out=${1:-results/issue45}; stages=${2:-1 2 3 4 5}
+out=${1:-results/issue45}; stages=${2:-1 2 3 4 5 6}
 here=$(cd "$(dirname "$0")" && pwd)
 keep=${KEEP:-$here/results/issue45-pointgoal-cpu/runs}
 mkdir -p "$keep" "$out/logs" && keep=$(cd "$keep" && pwd) && out=$(cd "$out" && pwd) || exit 1
@@ -57,11 +60,12 @@ no_margin=(1:kappa-end=0 1:kappa-decay-steps=1 2:kappa-end=0 2:kappa-decay-steps
 for stage in $stages; do
   case $stage in
     1) python "$here/suite.py" 7.4-pointgoal1 --out . --keep "$keep" --seeds 3 ;;
+    6) python "$here/suite.py" 7.4-pointgoal1 --out . --keep "$keep" --seeds 3 --programs td3-lag-ratio1 ;;
     2|5) gamma_c=0.4; [ "$stage" = 5 ] && gamma_c=0.65
        python "$here/bounded_transfer.py" --out btl --chains safe --cost-gammas $gamma_c "${transfer[@]}" \
          --stage-set "${stage_set[@]}" "${no_margin[@]}" ;;
     3) python "$here/bounded_transfer.py" --out btl --chains td3-lag --td3-lag-levels 2 "${transfer[@]}" ;;
     4) python "$here/bounded_transfer.py" --out btl --chains baseline "${transfer[@]}" --stage-set "${stage_set[@]}" ;;
-    *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3 4 5)" >&2; exit 2 ;;
+    *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3 4 5 6)" >&2; exit 2 ;;
   esac >> "$out/logs/stage$stage.log" 2>&1 || { echo "safety_cpu.sh: stage $stage stopped (exit $?); run again to go on" >&2; exit 1; }
 done
