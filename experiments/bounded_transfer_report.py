@@ -95,7 +95,9 @@ def table(stages) -> list[str]:
     return lines
 
 
-def figure(stages, path: str) -> None:
+def figure(stages, path: str):
+    """stages.png, and its Figure: one colour a chain in every panel (a chain without a cost critic draws no Q^c
+    line, so matplotlib's colour cycle alone would shift the others' colours there)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -104,14 +106,15 @@ def figure(stages, path: str) -> None:
     rows_of = {key: _rows(folder) for key, folder in stages.items()}
     curves = [(key, title) for key, title in CURVES if any(rows and key in rows[0] for rows in rows_of.values())]
     fig, axes = plt.subplots(len(curves), 3, figsize=(15, 3.5 * len(curves)), squeeze=False)
+    colour = {chain: f"C{i}" for i, chain in enumerate(dict.fromkeys(chain for chain, _ in rows_of))}
     for (chain, stage), rows in rows_of.items():
         for row, (key, _) in enumerate(curves):
             steps, values = per_step_values(rows, key)
             if not steps:
                 continue
             ax = axes[row][stage]
-            line, = ax.plot(steps, [np.mean(v) for v in values], marker=".", label=chain)
-            ax.fill_between(steps, [min(v) for v in values], [max(v) for v in values], color=line.get_color(),
+            ax.plot(steps, [np.mean(v) for v in values], marker=".", label=chain, color=colour[chain])
+            ax.fill_between(steps, [min(v) for v in values], [max(v) for v in values], color=colour[chain],
                             alpha=0.15)
     for stage in range(3):
         for row, (key, title) in enumerate(curves):
@@ -124,6 +127,7 @@ def figure(stages, path: str) -> None:
                 ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
+    return fig
 
 
 def _added_stage(text: str) -> tuple[tuple[str, int], str]:

@@ -256,6 +256,34 @@ def test_chain_report_on_synthetic_stages(tmp_path):
     assert (tmp_path / "report.md").read_text() == report
 
 
+def test_chain_figure_keeps_each_chains_colour_in_every_panel(tmp_path):
+    """stages.png: a chain has one colour in every panel, also where another chain has no line (Baseline-SPG has
+    no cost critic, so no Q^c curve)."""
+    sys.path.insert(0, os.path.join(ROOT, "experiments"))
+    import bounded_transfer_report
+
+    def stage(path, columns):
+        path.mkdir(parents=True)
+        header = ",".join(["step", "seed", *columns])
+        (path / "metrics.csv").write_text(header + "\n" + "".join(
+            f"{s},{i}," + ",".join(str(0.1 * s + i) for _ in columns) + "\n" for s in (100, 200) for i in (0, 1)))
+        return str(path)
+
+    stages = {("baseline", 1): stage(tmp_path / "baseline" / "stage1", ["test_return", "q_mean"]),
+              ("safe-gc0.4", 1): stage(tmp_path / "safe-gc0.4" / "stage1", ["test_return", "q_mean", "qc_mean"]),
+              ("td3-lag", 1): stage(tmp_path / "td3-lag" / "stage1", ["test_return", "q_mean", "qc_mean"])}
+    fig = bounded_transfer_report.figure(stages, str(tmp_path / "stages.png"))
+    colours = {}
+    for ax in fig.axes:
+        for line in ax.lines:
+            if line.get_label() in {chain for chain, _ in stages}:
+                colours.setdefault(line.get_label(), set()).add(line.get_color())
+    assert sorted(colours) == ["baseline", "safe-gc0.4", "td3-lag"]
+    assert all(len(c) == 1 for c in colours.values()), colours
+    assert len({c.pop() for c in colours.values()}) == 3
+    assert sum(len(ax.lines) for ax in fig.axes) == 3 + 3 + 2  # test return, mean Q, and Q^c without the baseline
+
+
 def test_saturation_warning_reads_the_sources_last_evaluation(tmp_path):
     import dataclasses
 
