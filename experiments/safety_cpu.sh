@@ -57,6 +57,10 @@ transfer=(--steps 500000 500000 500000 --seeds 3 --num-envs 16
           --set updates-per-step=0.25 eval-every=20000 --keep "$keep/btl")
 stage_set=(0:actor-lr=1e-4 1:actor-preactivation-penalty=0.1 2:actor-preactivation-penalty=0.1)
 no_margin=(1:kappa-end=0 1:kappa-decay-steps=1 2:kappa-end=0 2:kappa-decay-steps=1)
+# Refuse an unknown stage before any runs (inside the loop its message would go to the stage's log).
+for stage in $stages; do
+  case $stage in 1|2|3|4|5|6) ;; *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3 4 5 6)" >&2; exit 2 ;; esac
+done
 for stage in $stages; do
   case $stage in
     1) python "$here/suite.py" 7.4-pointgoal1 --out . --keep "$keep" --seeds 3 ;;
@@ -66,6 +70,5 @@ for stage in $stages; do
          --stage-set "${stage_set[@]}" "${no_margin[@]}" ;;
     3) python "$here/bounded_transfer.py" --out btl --chains td3-lag --td3-lag-levels 2 "${transfer[@]}" ;;
     4) python "$here/bounded_transfer.py" --out btl --chains baseline "${transfer[@]}" --stage-set "${stage_set[@]}" ;;
-    *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3 4 5 6)" >&2; exit 2 ;;
   esac >> "$out/logs/stage$stage.log" 2>&1 || { echo "safety_cpu.sh: stage $stage stopped (exit $?); run again to go on" >&2; exit 1; }
 done
