@@ -43,7 +43,8 @@
 # Logs: OUT/logs/stage<N>.log. Reports: python experiments/report.py OUT/7.4-pointgoal1;
 # python experiments/bounded_transfer_report.py OUT/btl.
 set -u
-out=${1:-results/issue45}; stages=${2:-1 2 3 4 5 6}
+valid="1 2 3 4 5 6"
+out=${1:-results/issue45}; stages=${2:-$valid}
 here=$(cd "$(dirname "$0")" && pwd)
 keep=${KEEP:-$here/results/issue45-pointgoal-cpu/runs}
 mkdir -p "$keep" "$out/logs" && keep=$(cd "$keep" && pwd) && out=$(cd "$out" && pwd) || exit 1
@@ -59,7 +60,7 @@ stage_set=(0:actor-lr=1e-4 1:actor-preactivation-penalty=0.1 2:actor-preactivati
 no_margin=(1:kappa-end=0 1:kappa-decay-steps=1 2:kappa-end=0 2:kappa-decay-steps=1)
 # Refuse an unknown stage before any runs (inside the loop its message would go to the stage's log).
 for stage in $stages; do
-  case $stage in 1|2|3|4|5|6) ;; *) echo "safety_cpu.sh: unknown stage $stage (valid: 1 2 3 4 5 6)" >&2; exit 2 ;; esac
+  case " $valid " in *" $stage "*) ;; *) echo "safety_cpu.sh: unknown stage $stage (valid: $valid)" >&2; exit 2 ;; esac
 done
 for stage in $stages; do
   case $stage in
